@@ -1,0 +1,24 @@
+//! Benchmarks run by `lidarflow bench`: each measures lidarflow against a peer
+//! in the same run and reports the ratio.
+
+pub mod runtime;
+
+use std::time::Duration;
+
+/// CPU time used by the whole process so far (all threads, ended ones included).
+pub fn process_cpu_time() -> Duration {
+    // SAFETY: getrusage only writes into the struct we hand it.
+    let usage = unsafe {
+        let mut usage = std::mem::zeroed::<libc::rusage>();
+        libc::getrusage(libc::RUSAGE_SELF, &mut usage);
+        usage
+    };
+    let tv = |t: libc::timeval| Duration::new(t.tv_sec as u64, (t.tv_usec as u32) * 1000);
+    tv(usage.ru_utime) + tv(usage.ru_stime)
+}
+
+/// The median of some measurements.
+pub fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(|a, b| a.total_cmp(b));
+    xs[xs.len() / 2]
+}

@@ -1,0 +1,185 @@
+//! The `lidarflow` command line: run pipelines, list operators, benchmark.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use crate::bench;
+use crate::error::{Error, Result};
+use crate::pipeline::{self, BuildContext};
+use crate::runtime::{RunOptions, StopHandle};
+
+/// Streaming LiDAR segmentation and detection from weak labels, over MCAP, Zenoh and Rerun.
+#[derive(Debug, Parser)]
+#[command(name = "lidarflow", version, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run a pipeline file until its sources end, an error, or Ctrl-C.
+    ///
+    /// Ctrl-C (or SIGTERM) stops the sources, drains the frames in flight and
+    /// finishes every output file; a second Ctrl-C exits at once. A metrics
+    /// table is printed at the end. Exit code 0 on success, 1 on an error,
+    /// 130 when interrupted.
+    Run {
+        /// The pipeline file (TOML), e.g. pipelines/demo.toml.
+        pipeline: PathBuf,
+        /// Override a node parameter: `--set node.key=value` (repeatable),
+        /// e.g. `--set source.path=log.mcap --set sink.path=out.mcap`.
+        #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
+        sets: Vec<String>,
+        /// Also write the metrics as JSON to this file.
+        #[arg(long, value_name = "FILE")]
+        metrics: Option<PathBuf>,
+        /// Never show a progress bar.
+        #[arg(long)]
+        no_progress: bool,
+    },
+    /// List every operator with its parameters, defaults and docs.
+    Ops,
+    /// Print the JSON Schema of pipeline files (kept in data_schema/pipeline.schema.json).
+    Schema,
+    /// Check a pipeline file against the operator registry without running it.
+    Check {
+        /// The pipeline file.
+        pipeline: PathBuf,
+        /// Overrides, as for `run`.
+        #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Measure lidarflow against a peer in the same run.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// The runtime's cost per frame per hop: N no-op stages against a plain loop.
+    Runtime {
+        /// Frames per run.
+        #[arg(long, default_value_t = 2000)]
+        frames: u64,
+        /// Points per frame.
+        #[arg(long, default_value_t = 125_000)]
+        points: usize,
+        /// No-op stages.
+        #[arg(long, default_value_t = 5)]
+        stages: usize,
+        /// Runs per configuration (median reported).
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+    },
+}
+
+/// Set up logging to stderr; `RUST_LOG` overrides the default `info`.
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+/// Entry point of the binary.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging();
+    match execute(cli.command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            let mut source = std::error::Error::source(&e);
+            while let Some(s) = source {
+                eprintln!("  caused by: {s}");
+                source = s.source();
+            }
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn execute(command: Command) -> Result<ExitCode> {
+    match command {
+        Command::Run {
+            pipeline,
+            sets,
+            metrics,
+            no_progress,
+        } => run(&pipeline, &sets, metrics, !no_progress),
+        Command::Ops => {
+            print!("{}", pipeline::describe_ops());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Schema => {
+            print!("{}", pipeline::pipeline_schema());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Check { pipeline, sets } => {
+            let mut file = pipeline::PipelineFile::load(&pipeline)?;
+            for s in &sets {
+                file.set(s)?;
+            }
+            let resolved = file.resolve()?;
+            println!("{}: ok, {} nodes", pipeline.display(), resolved.nodes.len());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench { what } => match what {
+            BenchCommand::Runtime {
+                frames,
+                points,
+                stages,
+                runs,
+            } => {
+                if stages == 0 || runs == 0 || frames == 0 {
+                    return Err(Error::msg("--frames, --stages and --runs must be at least 1"));
+                }
+                let figures = bench::runtime::run(bench::runtime::RuntimeBench {
+                    frames,
+                    points,
+                    stages,
+                    runs,
+                })?;
+                print!("{}", figures.report());
+                Ok(ExitCode::SUCCESS)
+            }
+        },
+    }
+}
+
+fn run(path: &std::path::Path, sets: &[String], metrics: Option<PathBuf>, progress: bool) -> Result<ExitCode> {
+    let ctx = BuildContext::default();
+    let pipeline = pipeline::load(path, sets, &ctx)?;
+    let stop = StopHandle::new();
+    stop.stop_on_signals()?;
+    tracing::info!("running pipeline '{}' from {}", pipeline.name(), path.display());
+    let options = RunOptions {
+        stop,
+        progress: progress && std::io::stderr().is_terminal(),
+    };
+    let report = pipeline.run(&options)?;
+    print!("{}", report.table());
+    if let Some(file) = &metrics {
+        std::fs::write(file, report.to_json()).map_err(|e| Error::file(file, e))?;
+    }
+    for out in &report.outputs {
+        println!("wrote {}", out.display());
+    }
+    if let Some(e) = report.error {
+        return Err(e);
+    }
+    if report.interrupted {
+        eprintln!("interrupted: outputs finished");
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,277 @@
+//! The frame model: the one value that travels the pipeline.
+//!
+//! A [`Frame`] holds one LiDAR sweep as columns, what is known about it (weak
+//! labels, optional ground truth), and the annotation slots the stages fill.
+//! Frames are moved between stages, never deep-copied; fan-out to several
+//! sinks shares one frame behind an `Arc`.
+
+mod classes;
+
+pub use classes::{ClassInfo, ClassTable, UNLABELLED};
+
+/// Point columns of one sweep. Every column has the same length.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PointCloud {
+    /// X coordinate, metres, in the frame named by [`Frame::frame_id`].
+    pub x: Vec<f32>,
+    /// Y coordinate, metres.
+    pub y: Vec<f32>,
+    /// Z coordinate, metres.
+    pub z: Vec<f32>,
+    /// Return intensity or reflectance, as recorded (KITTI: 0..1, Velodyne ROS: 0..255).
+    pub intensity: Vec<f32>,
+    /// Laser ring (beam) index, when the sensor reports it.
+    pub ring: Option<Vec<u16>>,
+    /// Per-point time offset from the sweep stamp, seconds, when reported.
+    pub time: Option<Vec<f32>>,
+    /// Packed colour, 0xRRGGBBAA, when reported.
+    pub rgba: Option<Vec<u32>>,
+}
+
+impl PointCloud {
+    /// An empty cloud with room for `n` points in the four required columns.
+    pub fn with_capacity(n: usize) -> Self {
+        Self {
+            x: Vec::with_capacity(n),
+            y: Vec::with_capacity(n),
+            z: Vec::with_capacity(n),
+            intensity: Vec::with_capacity(n),
+            ..Self::default()
+        }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// True when the cloud holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Append one point with the four required columns.
+    pub fn push(&mut self, x: f32, y: f32, z: f32, intensity: f32) {
+        self.x.push(x);
+        self.y.push(y);
+        self.z.push(z);
+        self.intensity.push(intensity);
+    }
+
+    /// Position of point `i`.
+    pub fn position(&self, i: usize) -> [f32; 3] {
+        [self.x[i], self.y[i], self.z[i]]
+    }
+
+    /// Bytes held by the point columns (for throughput figures).
+    pub fn payload_bytes(&self) -> usize {
+        let n = self.len();
+        16 * n
+            + self.ring.as_ref().map_or(0, |_| 2 * n)
+            + self.time.as_ref().map_or(0, |_| 4 * n)
+            + self.rgba.as_ref().map_or(0, |_| 4 * n)
+    }
+}
+
+/// How the working cloud relates to the points of the input message.
+///
+/// Decoders drop NaN and infinite points from the working cloud; every output
+/// must still refer to the input's own points in the input's order, so the
+/// map from working index to input index is kept.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct InputLayout {
+    /// Points in the input message, invalid ones included.
+    pub input_points: usize,
+    /// `kept[i]` is the input index of working point `i`; `None` means identity.
+    pub kept: Option<Vec<u32>>,
+}
+
+impl InputLayout {
+    /// Layout of a cloud taken whole from its input.
+    pub fn identity(n: usize) -> Self {
+        Self {
+            input_points: n,
+            kept: None,
+        }
+    }
+
+    /// Scatter a per-working-point column back to input order, filling points
+    /// that were dropped with `fill`.
+    pub fn scatter<T: Copy>(&self, values: &[T], fill: T) -> Vec<T> {
+        match &self.kept {
+            None => values.to_vec(),
+            Some(kept) => {
+                let mut out = vec![fill; self.input_points];
+                for (&input_index, &v) in kept.iter().zip(values) {
+                    out[input_index as usize] = v;
+                }
+                out
+            }
+        }
+    }
+}
+
+/// One weakly labelled point: an index into the working cloud and its class.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WeakLabel {
+    /// Index into the frame's working cloud.
+    pub point: u32,
+    /// Class id in the pipeline's [`ClassTable`].
+    pub class: u16,
+}
+
+/// An oriented 3D box in the frame's coordinates (yaw about +z).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Box3 {
+    /// Box centre, metres.
+    pub center: [f32; 3],
+    /// Full extents along the box's own x (length), y (width) and z (height).
+    pub size: [f32; 3],
+    /// Rotation about +z, radians.
+    pub yaw: f32,
+    /// Class id.
+    pub class: u16,
+    /// Confidence in [0, 1] (1 for ground truth).
+    pub score: f32,
+    /// Instance id (0 when none).
+    pub instance: u32,
+}
+
+/// A rigid transform: translation and unit quaternion (x, y, z, w).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    /// Translation, metres.
+    pub translation: [f64; 3],
+    /// Rotation as a unit quaternion (x, y, z, w).
+    pub rotation: [f64; 4],
+}
+
+/// Ground truth attached to a frame by the simulator or a converter.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GroundTruth {
+    /// Semantic class per working point.
+    pub semantic: Option<Vec<u16>>,
+    /// Instance id per working point (0 = no instance).
+    pub instance: Option<Vec<u32>>,
+    /// Boxes of every visible object.
+    pub boxes: Vec<Box3>,
+    /// Regions whose points are ignored in evaluation (KITTI `DontCare`).
+    pub ignore: Vec<Box3>,
+}
+
+/// The flat K-nearest-neighbour graph of a frame: `n·k` indices and squared
+/// distances, row `i` holding point `i`'s neighbours nearest first.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct KnnGraph {
+    /// Neighbours per point.
+    pub k: usize,
+    /// `indices[i*k + j]` is the j-th neighbour of point `i`.
+    pub indices: Vec<u32>,
+    /// Squared distance to that neighbour.
+    pub sq_dists: Vec<f32>,
+}
+
+/// The slots the stages fill, in the order the pipeline computes them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Annotations {
+    /// Neighbour graph (geometry stage).
+    pub knn: Option<KnnGraph>,
+    /// Unit normal per point, oriented toward the sensor (geometry stage).
+    pub normals: Option<Vec<[f32; 3]>>,
+    /// Normalised curvature 3·λ0/Σλ in [0, 1] per point (geometry stage).
+    pub curvature: Option<Vec<f32>>,
+    /// Region-expansion cluster id per point (expansion stage).
+    pub cluster: Option<Vec<u32>>,
+    /// Merged segment id per point (merge stage).
+    pub segment: Option<Vec<u32>>,
+    /// Predicted semantic class per point (network stage).
+    pub semantic: Option<Vec<u16>>,
+    /// Score of the predicted class per point.
+    pub semantic_score: Option<Vec<f32>>,
+    /// Predicted instance id per point (0 = none).
+    pub instance: Option<Vec<u32>>,
+    /// Predicted boxes.
+    pub boxes: Vec<Box3>,
+}
+
+/// Which message ecosystem a frame came from, so sinks can answer in kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Ecosystem {
+    /// ROS 2 (`sensor_msgs/msg/PointCloud2`, CDR).
+    Ros2,
+    /// ROS 1 (`sensor_msgs/PointCloud2`, ros1 serialisation).
+    Ros1,
+    /// Foxglove schemas (`foxglove.PointCloud`, protobuf or JSON).
+    #[default]
+    Foxglove,
+}
+
+/// One LiDAR sweep and everything the pipeline knows and computes about it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Frame {
+    /// Position in the source's stream, from 0; sinks see frames in this order.
+    pub seq: u64,
+    /// Sensor stamp, nanoseconds since the Unix epoch.
+    pub stamp_ns: u64,
+    /// Log (receive) time, nanoseconds; outputs are logged at the same time.
+    pub log_time_ns: u64,
+    /// Coordinate frame of the points (`velo_link`, `lidar_top`, ...).
+    pub frame_id: String,
+    /// Topic or key the cloud came from.
+    pub topic: String,
+    /// The ecosystem of the input message.
+    pub ecosystem: Ecosystem,
+    /// The working cloud (finite points only).
+    pub points: PointCloud,
+    /// How the working cloud maps back to the input message's points.
+    pub layout: InputLayout,
+    /// The few labelled points (20-200 per scene in the paper's setting).
+    pub weak_labels: Vec<WeakLabel>,
+    /// Ground truth, when the source has it.
+    pub truth: Option<GroundTruth>,
+    /// Ego pose in the world frame, when known.
+    pub ego_pose: Option<Pose>,
+    /// What the stages computed.
+    pub annotations: Annotations,
+}
+
+impl Frame {
+    /// A frame holding `points`, taken whole from its input.
+    pub fn new(seq: u64, stamp_ns: u64, frame_id: impl Into<String>, points: PointCloud) -> Self {
+        let n = points.len();
+        Self {
+            seq,
+            stamp_ns,
+            log_time_ns: stamp_ns,
+            frame_id: frame_id.into(),
+            points,
+            layout: InputLayout::identity(n),
+            ..Self::default()
+        }
+    }
+
+    /// Number of working points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// True when the frame holds no working point.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scatter_restores_input_order_and_fills_dropped_points() {
+        let layout = InputLayout {
+            input_points: 5,
+            kept: Some(vec![0, 2, 3]),
+        };
+        assert_eq!(layout.scatter(&[7u16, 8, 9], 0), vec![7, 0, 8, 9, 0]);
+        assert_eq!(InputLayout::identity(2).scatter(&[1u32, 2], 0), vec![1, 2]);
+    }
+}

@@ -1,0 +1,23 @@
+//! lidarflow: a streaming dataflow that parses LiDAR drive logs with almost no labels.
+//!
+//! Frames flow from a source (MCAP file, Zenoh, simulator) through processing
+//! stages to sinks (MCAP, Zenoh, Rerun). The crate is organised one concern per module:
+//!
+//! - [`frame`]: the [`Frame`] that travels the pipeline and the shared [`ClassTable`];
+//! - [`runtime`]: threads, bounded channels, replicas, metrics, stopping;
+//! - [`pipeline`]: pipeline files (TOML), the operator registry, `--set` overrides;
+//! - [`ops`]: the built-in operators that are not tied to one format;
+//! - [`bench`]: the measured benchmarks behind `lidarflow bench`;
+//! - [`cli`]: the `lidarflow` command line.
+
+pub mod bench;
+pub mod cli;
+pub mod error;
+pub mod frame;
+pub mod ops;
+pub mod pipeline;
+pub mod runtime;
+
+pub use error::{ConfigError, Error, Result};
+pub use frame::{ClassTable, Frame, PointCloud};
+pub use runtime::{Operator, Pipeline, RunOptions, RunReport, Sink, Source, StopHandle};

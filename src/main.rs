@@ -1,0 +1,5 @@
+//! The `lidarflow` binary; everything lives in the library's `cli` module.
+
+fn main() -> std::process::ExitCode {
+    lidarflow::cli::main()
+}

@@ -1,0 +1,15 @@
+//! Built-in operators that belong to no format: synthetic frames, a pass-through
+//! and a discarding sink. They exercise the runtime and serve its benchmarks.
+
+mod bench_source;
+mod identity;
+mod null_sink;
+
+pub use bench_source::{synthetic_cloud, BenchSource};
+pub use identity::Identity;
+pub use null_sink::NullSink;
+
+use crate::pipeline::OpSpec;
+
+/// Every registered operator, in the order `lidarflow ops` lists them.
+pub static ALL: &[OpSpec] = &[bench_source::SPEC, identity::SPEC, null_sink::SPEC];

@@ -1,0 +1,221 @@
+//! Pipeline files: every kind of mistake is reported with its file, line and key.
+
+use lidarflow::pipeline::{pipeline_schema, BuildContext, PipelineFile};
+
+const GOOD: &str = r#"
+[pipeline]
+name = "t"
+queue = 3
+
+[[node]]
+id = "source"
+op = "bench-source"
+frames = 5
+points = 10
+
+[[node]]
+id = "stage"
+op = "identity"
+inputs = ["source"]
+replicas = 2
+
+[[node]]
+id = "sink"
+op = "null-sink"
+inputs = ["stage"]
+"#;
+
+/// Replace the first occurrence of `from` in the good file and parse/resolve it.
+fn error_of(from: &str, to: &str) -> String {
+    assert!(GOOD.contains(from), "test text must contain {from:?}");
+    let text = GOOD.replacen(from, to, 1);
+    match PipelineFile::parse(&text, "t.toml").and_then(|f| f.resolve().map(|_| ())) {
+        Ok(()) => panic!("expected an error for {to:?}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn assert_located(message: &str, line: usize, key: &str) {
+    let at = format!("t.toml:{line}:");
+    assert!(message.starts_with(&at), "expected {at} in: {message}");
+    assert!(
+        message.contains(&format!("`{key}`")),
+        "expected key `{key}` in: {message}"
+    );
+}
+
+#[test]
+fn good_file_resolves_with_defaults_and_pipeline_settings() {
+    let file = PipelineFile::parse(GOOD, "t.toml").unwrap();
+    let resolved = file.resolve().unwrap();
+    assert_eq!(resolved.name, "t");
+    let ids: Vec<&str> = resolved.nodes.iter().map(|n| n.id.as_str()).collect();
+    assert_eq!(ids, ["source", "stage", "sink"]);
+    assert_eq!(resolved.nodes[0].params.int("frames"), 5);
+    assert_eq!(resolved.nodes[0].params.int("seed"), 0, "defaults are filled in");
+    assert_eq!(resolved.nodes[1].config.replicas, 2);
+    assert_eq!(resolved.nodes[2].config.queue, 3, "pipeline defaults reach every node");
+}
+
+#[test]
+fn unknown_operator_names_line_and_key() {
+    let m = error_of(r#"op = "null-sink""#, r#"op = "nul-sink""#);
+    assert_located(&m, 20, "sink.op");
+    assert!(
+        m.contains("unknown operator 'nul-sink'") && m.contains("null-sink"),
+        "{m}"
+    );
+}
+
+#[test]
+fn unknown_key_names_line_and_key() {
+    let m = error_of("points = 10", "points = 10\npionts = 3");
+    assert_located(&m, 11, "source.pionts");
+    assert!(m.contains("frames"), "lists the operator's keys: {m}");
+    let m = error_of("queue = 3", "queue = 3\nspeed = 1");
+    assert_located(&m, 5, "pipeline.speed");
+}
+
+#[test]
+fn missing_input_names_line_and_key() {
+    let m = error_of(r#"inputs = ["stage"]"#, r#"inputs = ["stgae"]"#);
+    assert_located(&m, 21, "sink.inputs");
+    assert!(m.contains("'stgae' is not a node"), "{m}");
+}
+
+#[test]
+fn operator_without_inputs_is_located_at_its_node() {
+    let m = error_of("inputs = [\"source\"]\n", "");
+    assert_located(&m, 12, "stage.inputs");
+    assert!(m.contains("exactly one input"), "{m}");
+}
+
+#[test]
+fn cycle_names_line_and_key() {
+    let m = error_of(r#"inputs = ["source"]"#, r#"inputs = ["sink"]"#);
+    assert_located(&m, 15, "stage.inputs");
+    assert!(m.contains("sink"), "{m}");
+    // A cycle between two operators.
+    let text = GOOD.replacen(r#"inputs = ["source"]"#, r#"inputs = ["other"]"#, 1)
+        + "\n[[node]]\nid = \"other\"\nop = \"identity\"\ninputs = [\"stage\"]\n";
+    let m = PipelineFile::parse(&text, "t.toml")
+        .unwrap()
+        .resolve()
+        .err()
+        .unwrap()
+        .to_string();
+    assert_located(&m, 15, "stage.inputs");
+    assert!(m.contains("cycle"), "{m}");
+}
+
+#[test]
+fn bad_values_name_line_and_key() {
+    let m = error_of("frames = 5", r#"frames = "five""#);
+    assert_located(&m, 9, "source.frames");
+    assert!(m.contains("expected int") && m.contains("string"), "{m}");
+    let m = error_of("replicas = 2", "replicas = 0");
+    assert_located(&m, 16, "stage.replicas");
+    assert!(m.contains("out of range"), "{m}");
+    let m = error_of("queue = 3", r#"policy = "drop-newest""#);
+    assert_located(&m, 4, "pipeline.policy");
+    assert!(m.contains("block, drop-oldest"), "{m}");
+}
+
+#[test]
+fn replicas_on_a_stateful_operator_are_rejected() {
+    let m = error_of("points = 10", "points = 10\nreplicas = 2");
+    assert_located(&m, 11, "source.replicas");
+}
+
+#[test]
+fn duplicate_and_missing_ids_are_located() {
+    let m = error_of(r#"id = "stage""#, r#"id = "source""#);
+    assert_located(&m, 13, "source.id");
+    assert!(m.contains("duplicate"), "{m}");
+    let m = error_of("id = \"sink\"\n", "");
+    assert_located(&m, 18, "node.id");
+    assert!(m.contains("missing key 'id'"), "{m}");
+}
+
+#[test]
+fn invalid_toml_names_its_line() {
+    let m = error_of("frames = 5", "frames = = 5");
+    assert!(m.starts_with("t.toml:9:"), "{m}");
+    assert!(m.contains("invalid TOML"), "{m}");
+    let m = error_of("[pipeline]", "[pipelines]");
+    assert_located(&m, 2, "pipelines");
+}
+
+#[test]
+fn set_overrides_are_typed_by_their_parameter() {
+    let mut file = PipelineFile::parse(GOOD, "t.toml").unwrap();
+    file.set("source.frames=7").unwrap();
+    file.set("stage.replicas=3").unwrap();
+    file.set("sink.queue=9").unwrap();
+    let r = file.resolve().unwrap();
+    assert_eq!(r.nodes[0].params.int("frames"), 7);
+    assert_eq!(r.nodes[1].config.replicas, 3);
+    assert_eq!(r.nodes[2].config.queue, 9);
+
+    let mut file = PipelineFile::parse(GOOD, "t.toml").unwrap();
+    file.set("source.frames=lots").unwrap();
+    let m = file.resolve().err().unwrap().to_string();
+    assert!(
+        m.starts_with("--set source.frames=lots") && m.contains("`source.frames`"),
+        "{m}"
+    );
+
+    let mut file = PipelineFile::parse(GOOD, "t.toml").unwrap();
+    let m = file.set("nosuch.path=x").unwrap_err().to_string();
+    assert!(
+        m.contains("no node 'nosuch'") && m.contains("source, stage, sink"),
+        "{m}"
+    );
+    assert!(file.set("source=3").is_err());
+}
+
+#[test]
+fn a_set_pipeline_runs_with_its_overrides() {
+    let mut file = PipelineFile::parse(GOOD, "t.toml").unwrap();
+    file.set("source.frames=11").unwrap();
+    let report = file
+        .build(&BuildContext::default())
+        .unwrap()
+        .run(&Default::default())
+        .unwrap()
+        .into_result()
+        .unwrap();
+    assert_eq!(report.node("sink").unwrap().frames_in, 11);
+    assert_eq!(report.node("sink").unwrap().op, "null-sink");
+}
+
+#[test]
+fn shipped_pipelines_resolve() {
+    for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let file = PipelineFile::load(&path).unwrap();
+            file.resolve().unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+}
+
+#[test]
+fn committed_json_schema_matches_the_registry() {
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/data_schema/pipeline.schema.json")).unwrap();
+    assert_eq!(
+        committed,
+        pipeline_schema(),
+        "regenerate with `lidarflow schema > data_schema/pipeline.schema.json`"
+    );
+    let schema: serde_json::Value = serde_json::from_str(&committed).unwrap();
+    let ops: Vec<&str> = schema["properties"]["node"]["items"]["oneOf"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["title"].as_str().unwrap())
+        .collect();
+    let registered: Vec<&str> = lidarflow::pipeline::registry().iter().map(|s| s.name).collect();
+    assert_eq!(ops, registered);
+}
