@@ -4,6 +4,7 @@
 //! stages to sinks (MCAP, Zenoh, Rerun). The crate is organised one concern per module:
 //!
 //! - [`frame`]: the [`Frame`] that travels the pipeline and the shared [`ClassTable`];
+//! - [`io`]: MCAP files and the point-cloud, box and label messages in them;
 //! - [`runtime`]: threads, bounded channels, replicas, metrics, stopping;
 //! - [`pipeline`]: pipeline files (TOML), the operator registry, `--set` overrides;
 //! - [`ops`]: the built-in operators that are not tied to one format;
@@ -14,6 +15,7 @@ pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod frame;
+pub mod io;
 pub mod ops;
 pub mod pipeline;
 pub mod runtime;

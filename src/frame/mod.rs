@@ -84,6 +84,9 @@ pub struct InputLayout {
     pub input_points: usize,
     /// `kept[i]` is the input index of working point `i`; `None` means identity.
     pub kept: Option<Vec<u32>>,
+    /// The dropped points' own x, y, z, intensity, in input order, so outputs
+    /// can repeat the input's values bit for bit.
+    pub dropped: Vec<[f32; 4]>,
 }
 
 impl InputLayout {
@@ -92,7 +95,28 @@ impl InputLayout {
         Self {
             input_points: n,
             kept: None,
+            dropped: Vec::new(),
         }
+    }
+
+    /// The four point columns in input order, dropped points with their own values.
+    pub fn input_columns(&self, points: &PointCloud) -> [Vec<f32>; 4] {
+        let columns = [&points.x, &points.y, &points.z, &points.intensity];
+        let mut out = columns.map(|c| self.scatter(c, f32::NAN));
+        if let Some(kept) = &self.kept {
+            let mut dropped = self.dropped.iter();
+            let mut next_kept = kept.iter().peekable();
+            for i in 0..self.input_points {
+                if next_kept.peek() == Some(&&(i as u32)) {
+                    next_kept.next();
+                } else if let Some(values) = dropped.next() {
+                    for (column, v) in out.iter_mut().zip(values) {
+                        column[i] = *v;
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Scatter a per-working-point column back to input order, filling points
@@ -233,6 +257,9 @@ pub struct Frame {
     pub ego_pose: Option<Pose>,
     /// What the stages computed.
     pub annotations: Annotations,
+    /// Recorded messages carried to the sinks unchanged (the input log's other
+    /// channels, the cloud itself), so an output log can contain its input.
+    pub passthrough: Vec<mcap::Message<'static>>,
 }
 
 impl Frame {
@@ -270,6 +297,7 @@ mod tests {
         let layout = InputLayout {
             input_points: 5,
             kept: Some(vec![0, 2, 3]),
+            dropped: vec![[f32::NAN; 4]; 2],
         };
         assert_eq!(layout.scatter(&[7u16, 8, 9], 0), vec![7, 0, 8, 9, 0]);
         assert_eq!(InputLayout::identity(2).scatter(&[1u32, 2], 0), vec![1, 2]);

@@ -12,4 +12,10 @@ pub use null_sink::NullSink;
 use crate::pipeline::OpSpec;
 
 /// Every registered operator, in the order `lidarflow ops` lists them.
-pub static ALL: &[OpSpec] = &[bench_source::SPEC, identity::SPEC, null_sink::SPEC];
+pub static ALL: &[OpSpec] = &[
+    crate::io::OPS[0],
+    crate::io::OPS[1],
+    bench_source::SPEC,
+    identity::SPEC,
+    null_sink::SPEC,
+];

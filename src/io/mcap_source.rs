@@ -1,0 +1,556 @@
+//! `mcap-source`: point clouds from an MCAP log, with the log's truth and
+//! lidarflow's earlier outputs read back into the frame.
+//!
+//! Files with a summary are read through the chunk index (only the chunks in
+//! use are in memory; the frame count is known up front); files without one
+//! (still being written, truncated) are streamed linearly.
+
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use mcap::sans_io::{
+    IndexedReadEvent, IndexedReader, IndexedReaderOptions, MessageReadEvent, MessageReader, SummaryReadEvent,
+    SummaryReader,
+};
+use mcap::{Channel, Message, Summary};
+
+use super::cloud::{unsupported, CloudFormat, CloudMessage};
+use super::foxglove;
+use crate::error::{Error, Result};
+use crate::frame::{Frame, GroundTruth};
+use crate::pipeline::{OpSpec, ParamKind, ParamSpec};
+use crate::runtime::{NodeBody, Role, Source, StopHandle};
+
+pub(super) const SPEC: OpSpec = OpSpec {
+    name: "mcap-source",
+    role: Role::Source,
+    summary: "Reads point clouds from an MCAP file (PointCloud2 cdr/ros1, foxglove.PointCloud protobuf/json); truth topics and lidarflow's own outputs are read back into the frame.",
+    params: &[
+        ParamSpec { name: "path", kind: ParamKind::Path, default: None, doc: "the MCAP file" },
+        ParamSpec { name: "topic", kind: ParamKind::Str, default: Some("\"\""), doc: "point-cloud topic to process; empty = every point-cloud topic except truth and lidarflow outputs" },
+        ParamSpec { name: "start", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: Some("0"), doc: "first log time to read, ns since the epoch (0 = from the start)" },
+        ParamSpec { name: "end", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: Some("0"), doc: "log time to stop before, ns (0 = to the end)" },
+        ParamSpec { name: "rate", kind: ParamKind::Float { min: 0.0, max: 1000.0 }, default: Some("0.0"), doc: "replay speed: 0 = as fast as possible, 1.0 = recorded speed" },
+        ParamSpec { name: "loop", kind: ParamKind::Bool, default: Some("false"), doc: "start again at the end (passthrough messages are copied on the first pass only)" },
+    ],
+    replicable: false,
+    build: |p, _| {
+        let topic = p.str("topic");
+        let options = McapSourceOptions {
+            topics: if topic.is_empty() { Vec::new() } else { vec![topic.to_string()] },
+            start: p.int("start") as u64,
+            end: match p.int("end") { 0 => u64::MAX, e => e as u64 },
+            rate: p.float("rate"),
+            looping: p.bool("loop"),
+        };
+        Ok(NodeBody::Source(Box::new(McapSource::open(&p.path("path"), options)?)))
+    },
+};
+
+/// Options of [`McapSource`].
+#[derive(Debug, Clone)]
+pub struct McapSourceOptions {
+    /// Cloud topics to process; empty = every point-cloud topic but truth and our outputs.
+    pub topics: Vec<String>,
+    /// First log time, ns.
+    pub start: u64,
+    /// Log time to stop before, ns.
+    pub end: u64,
+    /// Replay speed (0 = as fast as possible).
+    pub rate: f64,
+    /// Start again at the end.
+    pub looping: bool,
+}
+
+impl Default for McapSourceOptions {
+    fn default() -> Self {
+        Self {
+            topics: Vec::new(),
+            start: 0,
+            end: u64::MAX,
+            rate: 0.0,
+            looping: false,
+        }
+    }
+}
+
+/// Channel metadata key lidarflow uses to mark its own and truth channels.
+pub const ROLE_KEY: &str = "lidarflow.role";
+
+/// What a channel means to the source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ChannelRole {
+    /// Clouds to process.
+    Process(CloudFormat),
+    /// Labelled truth clouds (semantic, instance).
+    TruthCloud(CloudFormat),
+    /// Truth boxes (foxglove.SceneUpdate).
+    TruthBoxes,
+    /// lidarflow's labelled output clouds.
+    OwnCloud(CloudFormat),
+    /// lidarflow's output boxes.
+    OwnBoxes,
+    /// Anything else: passed through.
+    Other,
+}
+
+fn classify(channel: &Channel<'_>, requested: &[String]) -> Result<ChannelRole> {
+    let schema = channel.schema.as_ref().map_or("", |s| s.name.as_str());
+    let role = channel.metadata.get(ROLE_KEY).map(String::as_str);
+    let truth = role.is_some_and(|r| r.starts_with("truth")) || channel.topic.contains("/truth/");
+    let own = role.is_some_and(|r| r == "labels" || r == "boxes") || channel.topic.starts_with("/lidarflow/");
+    let format = CloudFormat::detect(schema, &channel.message_encoding);
+    if requested.contains(&channel.topic) {
+        return format
+            .map(ChannelRole::Process)
+            .ok_or_else(|| unsupported(&channel.topic, schema, &channel.message_encoding));
+    }
+    Ok(match (format, schema) {
+        (Some(f), _) if truth => ChannelRole::TruthCloud(f),
+        (Some(f), _) if own => ChannelRole::OwnCloud(f),
+        (Some(f), _) if requested.is_empty() => ChannelRole::Process(f),
+        (None, foxglove::SCENE_UPDATE) if channel.message_encoding == "protobuf" && truth => ChannelRole::TruthBoxes,
+        (None, foxglove::SCENE_UPDATE) if channel.message_encoding == "protobuf" && own => ChannelRole::OwnBoxes,
+        (None, s) if requested.is_empty() && CloudFormat::is_cloud_schema(s) && !truth && !own => {
+            tracing::warn!("{}", unsupported(&channel.topic, s, &channel.message_encoding));
+            ChannelRole::Other
+        }
+        _ => ChannelRole::Other,
+    })
+}
+
+/// Read the summary of a file with a seekable reader; `None` when it has none.
+pub fn read_summary(file: &mut File) -> Result<Option<Summary>> {
+    let mut reader = SummaryReader::new();
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| Error::Decode(e.to_string()))? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let k = file.read(reader.insert(n)).map_err(|e| Error::Decode(e.to_string()))?;
+                reader.notify_read(k);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file.seek(to).map_err(|e| Error::Decode(e.to_string()))?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    Ok(reader.finish())
+}
+
+/// Messages of a file in log-time order (indexed) or file order (linear).
+enum Feed {
+    Indexed {
+        file: File,
+        reader: Box<IndexedReader>,
+        channels: HashMap<u16, Arc<Channel<'static>>>,
+        buffer: Vec<u8>,
+        chunk: u64,
+    },
+    Linear {
+        file: File,
+        reader: Box<MessageReader>,
+        consumed: u64,
+        start: u64,
+        end: u64,
+    },
+}
+
+impl Feed {
+    fn open(path: &Path, summary: Option<&Summary>, start: u64, end: u64) -> Result<Self> {
+        let file = File::open(path).map_err(|e| Error::file(path, e))?;
+        match summary.filter(|s| !s.chunk_indexes.is_empty()) {
+            Some(summary) => {
+                let mut options = IndexedReaderOptions::new().starting_at(start);
+                if end != u64::MAX {
+                    options = options.ending_before(end);
+                }
+                let reader = IndexedReader::new_with_options(summary, options)
+                    .map_err(|e| Error::Decode(format!("{}: bad chunk index: {e}", path.display())))?;
+                Ok(Feed::Indexed {
+                    file,
+                    reader: Box::new(reader),
+                    channels: summary.channels.clone(),
+                    buffer: Vec::new(),
+                    chunk: 0,
+                })
+            }
+            None => Ok(Feed::Linear {
+                file,
+                reader: Box::new(MessageReader::new()),
+                consumed: 0,
+                start,
+                end,
+            }),
+        }
+    }
+
+    fn next(&mut self, path: &Path) -> Result<Option<Message<'static>>> {
+        match self {
+            Feed::Indexed {
+                file,
+                reader,
+                channels,
+                buffer,
+                chunk,
+            } => loop {
+                let corrupt = |at: u64, e: &dyn std::fmt::Display| {
+                    Error::Decode(format!(
+                        "{}: corrupt or truncated chunk at offset {at}: {e}",
+                        path.display()
+                    ))
+                };
+                let event = match reader.next_event() {
+                    None => return Ok(None),
+                    Some(event) => event.map_err(|e| corrupt(*chunk, &e))?,
+                };
+                let (offset, length) = match event {
+                    IndexedReadEvent::ReadChunkRequest { offset, length } => (offset, length),
+                    IndexedReadEvent::Message { header, data } => {
+                        let channel = channels.get(&header.channel_id).cloned().ok_or_else(|| {
+                            corrupt(*chunk, &format!("message on unknown channel {}", header.channel_id))
+                        })?;
+                        return Ok(Some(Message {
+                            channel,
+                            sequence: header.sequence,
+                            log_time: header.log_time,
+                            publish_time: header.publish_time,
+                            data: Cow::Owned(data.to_vec()),
+                        }));
+                    }
+                };
+                *chunk = offset;
+                buffer.resize(length, 0);
+                file.seek(SeekFrom::Start(offset))
+                    .and_then(|_| file.read_exact(buffer))
+                    .map_err(|e| corrupt(offset, &format!("cannot read {length} bytes: {e}")))?;
+                reader
+                    .insert_chunk_record_data(offset, buffer)
+                    .map_err(|e| corrupt(offset, &e))?;
+            },
+            Feed::Linear {
+                file,
+                reader,
+                consumed,
+                start,
+                end,
+            } => loop {
+                match reader.next_event() {
+                    None => return Ok(None),
+                    Some(Err(e)) => {
+                        return Err(Error::Decode(format!(
+                            "{}: corrupt or truncated after byte {consumed}: {e}",
+                            path.display()
+                        )))
+                    }
+                    Some(Ok(MessageReadEvent::ReadRequest(n))) => {
+                        let k = file.read(reader.insert(n)).map_err(|e| Error::file(path, e))?;
+                        reader.notify_read(k);
+                        *consumed += k as u64;
+                    }
+                    Some(Ok(MessageReadEvent::Message(m))) => {
+                        if m.log_time >= *start && m.log_time < *end {
+                            return Ok(Some(m));
+                        }
+                    }
+                }
+            },
+        }
+    }
+}
+
+/// Point clouds from an MCAP file; see the module docs.
+pub struct McapSource {
+    path: PathBuf,
+    options: McapSourceOptions,
+    summary: Option<Summary>,
+    feed: Feed,
+    roles: HashMap<u16, ChannelRole>,
+    total: Option<u64>,
+    lookahead: Option<Message<'static>>,
+    carry: Vec<Message<'static>>,
+    pending_error: Option<Error>,
+    seq: u64,
+    pass: u32,
+    done: bool,
+    pace: Option<(Instant, u64)>,
+    processed_topics: BTreeMap<String, u64>,
+}
+
+impl McapSource {
+    /// Open a file; errors name the file.
+    pub fn open(path: &Path, options: McapSourceOptions) -> Result<Self> {
+        let mut file = File::open(path).map_err(|e| Error::file(path, e))?;
+        let summary = match read_summary(&mut file) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("{}: no usable summary ({e}); reading linearly", path.display());
+                None
+            }
+        };
+        let mut roles = HashMap::new();
+        let mut total = None;
+        if let Some(summary) = summary.as_ref().filter(|s| !s.chunk_indexes.is_empty()) {
+            for (id, channel) in &summary.channels {
+                roles.insert(*id, classify(channel, &options.topics)?);
+            }
+            for t in &options.topics {
+                if !summary.channels.values().any(|c| c.topic == *t) {
+                    let clouds: Vec<&str> = summary
+                        .channels
+                        .values()
+                        .filter(|c| c.schema.as_ref().is_some_and(|s| CloudFormat::is_cloud_schema(&s.name)))
+                        .map(|c| c.topic.as_str())
+                        .collect();
+                    return Err(Error::Decode(format!(
+                        "{}: no topic '{t}' (point-cloud topics: {})",
+                        path.display(),
+                        if clouds.is_empty() {
+                            "none".into()
+                        } else {
+                            clouds.join(", ")
+                        }
+                    )));
+                }
+            }
+            let unbounded = options.start == 0 && options.end == u64::MAX && !options.looping;
+            if let (true, Some(stats)) = (unbounded, &summary.stats) {
+                total = Some(
+                    roles
+                        .iter()
+                        .filter(|(_, r)| matches!(r, ChannelRole::Process(_)))
+                        .map(|(id, _)| stats.channel_message_counts.get(id).copied().unwrap_or(0))
+                        .sum(),
+                );
+            }
+        }
+        let feed = Feed::open(path, summary.as_ref(), options.start, options.end)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            options,
+            summary,
+            feed,
+            roles,
+            total,
+            lookahead: None,
+            carry: Vec::new(),
+            pending_error: None,
+            seq: 0,
+            pass: 0,
+            done: false,
+            pace: None,
+            processed_topics: BTreeMap::new(),
+        })
+    }
+
+    fn role(&mut self, channel: &Channel<'_>) -> Result<ChannelRole> {
+        if let Some(role) = self.roles.get(&channel.id) {
+            return Ok(*role);
+        }
+        let role = classify(channel, &self.options.topics)
+            .map_err(|e| Error::Decode(format!("{}: {e}", self.path.display())))?;
+        self.roles.insert(channel.id, role);
+        Ok(role)
+    }
+
+    fn message_error(&self, m: &Message<'_>, e: Error) -> Error {
+        Error::Decode(format!(
+            "{}: topic '{}', log time {}: {e}",
+            self.path.display(),
+            m.channel.topic,
+            m.log_time
+        ))
+    }
+
+    fn decode_cloud(&self, format: CloudFormat, m: &Message<'_>, labels: &[&str]) -> Result<CloudMessage> {
+        format.decode(&m.data, labels).map_err(|e| self.message_error(m, e))
+    }
+
+    /// Attach a truth or output message to the frame it belongs to.
+    fn attach(&self, frame: &mut Frame, role: ChannelRole, m: &Message<'_>) -> Result<()> {
+        let aligned = |decoded: &CloudMessage| -> Result<()> {
+            if decoded.cloud.points.len() != frame.len() {
+                return Err(self.message_error(
+                    m,
+                    Error::Decode(format!(
+                        "has {} valid points but the cloud it labels has {}",
+                        decoded.cloud.points.len(),
+                        frame.len()
+                    )),
+                ));
+            }
+            Ok(())
+        };
+        let column = |decoded: &CloudMessage, name: &str| {
+            decoded
+                .cloud
+                .labels
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, v)| v.clone())
+        };
+        match role {
+            ChannelRole::TruthCloud(format) => {
+                let decoded = self.decode_cloud(format, m, &["semantic", "instance"])?;
+                aligned(&decoded)?;
+                let truth = frame.truth.get_or_insert_with(GroundTruth::default);
+                truth.semantic = column(&decoded, "semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
+                truth.instance = column(&decoded, "instance");
+            }
+            ChannelRole::OwnCloud(format) => {
+                let decoded = self.decode_cloud(format, m, &["semantic", "instance", "cluster"])?;
+                aligned(&decoded)?;
+                let a = &mut frame.annotations;
+                a.semantic = column(&decoded, "semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
+                a.instance = column(&decoded, "instance");
+                a.cluster = column(&decoded, "cluster");
+            }
+            ChannelRole::TruthBoxes | ChannelRole::OwnBoxes => {
+                let update = <foxglove::SceneUpdate as prost::Message>::decode(&m.data[..])
+                    .map_err(|e| self.message_error(m, Error::Decode(format!("invalid foxglove.SceneUpdate: {e}"))))?;
+                let boxes = foxglove::boxes_from_scene_update(&update);
+                if role == ChannelRole::TruthBoxes {
+                    frame.truth.get_or_insert_with(GroundTruth::default).boxes = boxes;
+                } else {
+                    frame.annotations.boxes = boxes;
+                }
+            }
+            ChannelRole::Process(_) | ChannelRole::Other => {}
+        }
+        Ok(())
+    }
+
+    fn next_message(&mut self) -> Result<Option<Message<'static>>> {
+        if let Some(m) = self.lookahead.take() {
+            return Ok(Some(m));
+        }
+        self.feed.next(&self.path)
+    }
+
+    fn restart(&mut self) -> Result<()> {
+        self.feed = Feed::open(&self.path, self.summary.as_ref(), self.options.start, self.options.end)?;
+        self.pass += 1;
+        self.pace = None;
+        Ok(())
+    }
+
+    fn frame_from(&mut self, format: CloudFormat, m: Message<'static>) -> Result<Frame> {
+        let decoded = self.decode_cloud(format, &m, &[])?;
+        let mut frame = Frame::new(self.seq, decoded.stamp_ns, decoded.frame_id, decoded.cloud.points);
+        frame.layout = decoded.cloud.layout;
+        frame.log_time_ns = m.log_time;
+        frame.topic = m.channel.topic.clone();
+        frame.ecosystem = format.ecosystem();
+        *self.processed_topics.entry(frame.topic.clone()).or_default() += 1;
+        // Truth logged at the same time before the cloud belongs to it.
+        for early in std::mem::take(&mut self.carry) {
+            let role = self.role(&early.channel)?;
+            if early.log_time == frame.log_time_ns {
+                self.attach(&mut frame, role, &early)?;
+            }
+            self.keep(&mut frame, early);
+        }
+        self.keep(&mut frame, m);
+        Ok(frame)
+    }
+
+    fn keep(&self, frame: &mut Frame, m: Message<'static>) {
+        if self.pass == 0 {
+            frame.passthrough.push(m);
+        }
+    }
+
+    fn pace(&mut self, log_time: u64, stop: &StopHandle) {
+        if self.options.rate <= 0.0 {
+            return;
+        }
+        let (wall0, log0) = *self.pace.get_or_insert((Instant::now(), log_time));
+        let due = wall0 + Duration::from_secs_f64(log_time.saturating_sub(log0) as f64 / 1e9 / self.options.rate);
+        while !stop.is_stopped() {
+            let now = Instant::now();
+            if now >= due {
+                break;
+            }
+            std::thread::sleep((due - now).min(Duration::from_millis(20)));
+        }
+    }
+}
+
+impl Source for McapSource {
+    fn next(&mut self, stop: &StopHandle) -> Result<Option<Frame>> {
+        if let Some(e) = self.pending_error.take() {
+            self.done = true;
+            return Err(e);
+        }
+        let mut current: Option<Frame> = None;
+        while !self.done {
+            let m = match self.next_message() {
+                Ok(Some(m)) => m,
+                Ok(None) if current.is_none() && self.options.looping && self.seq > 0 => {
+                    self.restart()?;
+                    continue;
+                }
+                Ok(None) => {
+                    // A looping source restarts on the next call, after emitting this frame.
+                    self.done = !(self.options.looping && current.is_some());
+                    if self.seq == 0 && current.is_none() {
+                        let wanted = if self.options.topics.is_empty() {
+                            "any point-cloud topic".to_string()
+                        } else {
+                            self.options.topics.join(", ")
+                        };
+                        return Err(Error::Decode(format!(
+                            "{}: no messages on {wanted} (lidarflow reads {})",
+                            self.path.display(),
+                            super::cloud::SUPPORTED
+                        )));
+                    }
+                    break;
+                }
+                Err(e) => {
+                    // Emit what was read intact first; the error follows.
+                    if current.is_some() {
+                        self.pending_error = Some(e);
+                        break;
+                    }
+                    self.done = true;
+                    return Err(e);
+                }
+            };
+            let role = self.role(&m.channel)?;
+            match (role, current.as_mut()) {
+                (ChannelRole::Process(_), Some(_)) => {
+                    self.lookahead = Some(m);
+                    break;
+                }
+                (ChannelRole::Process(format), None) => current = Some(self.frame_from(format, m)?),
+                (ChannelRole::Other, Some(frame)) => self.keep(frame, m),
+                (_, Some(frame)) if m.log_time == frame.log_time_ns => {
+                    self.attach(frame, role, &m)?;
+                    self.keep(frame, m);
+                }
+                (_, _) => self.carry.push(m),
+            }
+        }
+        if let Some(frame) = current.as_mut() {
+            self.seq += 1;
+            self.pace(frame.log_time_ns, stop);
+        }
+        Ok(current)
+    }
+
+    fn len_hint(&self) -> Option<u64> {
+        self.total
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        for (topic, n) in &self.processed_topics {
+            tracing::info!("{}: read {n} clouds from {topic}", self.path.display());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,16 @@
+//! Reading and writing the ecosystem's formats: MCAP logs and the point-cloud
+//! and box messages inside them (ROS 2 CDR, ROS 1, Foxglove protobuf/JSON).
+
+pub mod cloud;
+pub mod foxglove;
+pub mod mcap_sink;
+pub mod mcap_source;
+pub mod packed;
+pub mod ros;
+pub mod scalar;
+pub mod wire;
+
+use crate::pipeline::OpSpec;
+
+/// The operators this module registers.
+pub(crate) const OPS: [OpSpec; 2] = [mcap_source::SPEC, mcap_sink::SPEC];

@@ -1,0 +1,172 @@
+//! ROS messages: `sensor_msgs/PointCloud2` read from ROS 2 CDR and ROS 1,
+//! written as ROS 2 CDR, and `vision_msgs/msg/Detection3DArray` written as CDR.
+
+use super::packed::{Packed, PackedField};
+use super::scalar::Scalar;
+use super::wire::{CdrReader, CdrWriter, Ros1Reader, WireRead};
+use crate::error::{Error, Result};
+use crate::frame::{Box3, ClassTable};
+
+/// Schema name of ROS 2 point clouds.
+pub const POINTCLOUD2_ROS2: &str = "sensor_msgs/msg/PointCloud2";
+/// Schema name of ROS 1 point clouds.
+pub const POINTCLOUD2_ROS1: &str = "sensor_msgs/PointCloud2";
+/// Schema name of the ROS 2 boxes we write.
+pub const DETECTION3D_ARRAY: &str = "vision_msgs/msg/Detection3DArray";
+
+/// A parsed PointCloud2, its buffer borrowed from the message.
+#[derive(Debug, Clone)]
+pub struct PointCloud2<'a> {
+    /// Header stamp, nanoseconds.
+    pub stamp_ns: u64,
+    /// Header frame id.
+    pub frame_id: &'a str,
+    /// The buffer and its layout.
+    pub packed: Packed<'a>,
+}
+
+fn stamp_ns(sec: i64, nsec: u32) -> u64 {
+    (sec.max(0) as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(nsec as u64)
+}
+
+fn parse_body<'a>(r: &mut impl WireRead<'a>, stamp_ns: u64) -> Result<PointCloud2<'a>> {
+    let frame_id = r.string()?;
+    let height = r.u32()? as usize;
+    let width = r.u32()? as usize;
+    // A PointField is at least 4 (name length) + 4 + 1 + 4 bytes.
+    let n_fields = r.seq_len(13)?;
+    let mut fields = Vec::with_capacity(n_fields);
+    for _ in 0..n_fields {
+        let name = r.string()?.to_string();
+        let offset = r.u32()? as usize;
+        let datatype = r.u8()?;
+        let count = r.u32()? as usize;
+        let scalar = Scalar::from_ros(datatype)
+            .ok_or_else(|| Error::Decode(format!("field '{name}' has unknown PointField datatype {datatype}")))?;
+        fields.push(PackedField {
+            name,
+            offset,
+            scalar,
+            count,
+        });
+    }
+    let big_endian = r.u8()? != 0;
+    let point_step = r.u32()? as usize;
+    let row_step = r.u32()? as usize;
+    let n = r.seq_len(1)?;
+    let data = r.bytes(n)?;
+    Ok(PointCloud2 {
+        stamp_ns,
+        frame_id,
+        packed: Packed {
+            fields,
+            point_step,
+            row_step,
+            width,
+            height,
+            big_endian,
+            data,
+        },
+    })
+}
+
+/// Parse a ROS 2 (CDR) PointCloud2.
+pub fn parse_pointcloud2_cdr(data: &[u8]) -> Result<PointCloud2<'_>> {
+    let mut r = CdrReader::new(data)?;
+    let sec = r.i32()?;
+    let nsec = r.u32()?;
+    parse_body(&mut r, stamp_ns(sec as i64, nsec))
+}
+
+/// Parse a ROS 1 PointCloud2.
+pub fn parse_pointcloud2_ros1(data: &[u8]) -> Result<PointCloud2<'_>> {
+    let mut r = Ros1Reader::new(data);
+    let _seq = r.u32()?;
+    let sec = r.u32()?;
+    let nsec = r.u32()?;
+    parse_body(&mut r, stamp_ns(sec as i64, nsec))
+}
+
+fn header(w: &mut CdrWriter, stamp_ns: u64, frame_id: &str) {
+    w.i32((stamp_ns / 1_000_000_000) as i32);
+    w.u32((stamp_ns % 1_000_000_000) as u32);
+    w.string(frame_id);
+}
+
+/// Write a one-row ROS 2 PointCloud2; `fill` writes the `count × point_step` data bytes.
+pub fn write_pointcloud2_cdr(
+    stamp_ns: u64,
+    frame_id: &str,
+    fields: &[PackedField],
+    point_step: usize,
+    count: usize,
+    dense: bool,
+    fill: impl FnOnce(&mut [u8]),
+) -> Vec<u8> {
+    let mut w = CdrWriter::with_capacity(count * point_step + 64 * fields.len() + 64);
+    header(&mut w, stamp_ns, frame_id);
+    w.u32(1);
+    w.u32(count as u32);
+    w.u32(fields.len() as u32);
+    for f in fields {
+        w.string(&f.name);
+        w.u32(f.offset as u32);
+        w.u8(f.scalar.to_ros());
+        w.u32(f.count as u32);
+    }
+    w.bool(false);
+    w.u32(point_step as u32);
+    w.u32((count * point_step) as u32);
+    fill(w.byte_seq(count * point_step));
+    w.bool(dense);
+    w.finish()
+}
+
+/// Rotation about +z as a quaternion (x, y, z, w).
+pub fn yaw_quaternion(yaw: f32) -> [f64; 4] {
+    let h = yaw as f64 / 2.0;
+    [0.0, 0.0, h.sin(), h.cos()]
+}
+
+/// Write boxes as a ROS 2 `vision_msgs/msg/Detection3DArray`: class name as
+/// `class_id`, the score, and the instance id as the detection `id`.
+pub fn write_detection3d_array_cdr(stamp_ns: u64, frame_id: &str, boxes: &[Box3], classes: &ClassTable) -> Vec<u8> {
+    let mut w = CdrWriter::with_capacity(64 + boxes.len() * 512);
+    header(&mut w, stamp_ns, frame_id);
+    w.u32(boxes.len() as u32);
+    for b in boxes {
+        header(&mut w, stamp_ns, frame_id);
+        w.u32(1); // one hypothesis
+        w.string(classes.get(b.class).map_or("unlabelled", |c| c.name.as_str()));
+        w.f64(b.score as f64);
+        // PoseWithCovariance: the box pose, zero covariance.
+        for v in b.center {
+            w.f64(v as f64);
+        }
+        for v in yaw_quaternion(b.yaw) {
+            w.f64(v);
+        }
+        for _ in 0..36 {
+            w.f64(0.0);
+        }
+        // BoundingBox3D: centre pose and full size.
+        for v in b.center {
+            w.f64(v as f64);
+        }
+        for v in yaw_quaternion(b.yaw) {
+            w.f64(v);
+        }
+        for v in b.size {
+            w.f64(v as f64);
+        }
+        w.string(&b.instance.to_string());
+    }
+    w.finish()
+}
+
+/// The `ros2msg` schema text of `sensor_msgs/msg/PointCloud2`, dependencies appended as rosbag2 does.
+pub const POINTCLOUD2_MSG: &str = include_str!("../../data_schema/ros2/sensor_msgs/msg/PointCloud2.msg");
+/// The `ros2msg` schema text of `vision_msgs/msg/Detection3DArray`.
+pub const DETECTION3D_ARRAY_MSG: &str = include_str!("../../data_schema/ros2/vision_msgs/msg/Detection3DArray.msg");
