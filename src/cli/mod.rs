@@ -53,6 +53,12 @@ enum Command {
         #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Show what an MCAP file holds: channels, schemas, counts, time ranges,
+    /// and the fields, point counts and coordinate ranges of its point clouds.
+    Inspect {
+        /// The MCAP file.
+        file: PathBuf,
+    },
     /// Measure lidarflow against a peer in the same run.
     Bench {
         #[command(subcommand)]
@@ -62,6 +68,20 @@ enum Command {
 
 #[derive(Debug, Subcommand)]
 enum BenchCommand {
+    /// Decode/encode throughput per encoding, and a replay against a plain copy with the mcap crate.
+    Mcap {
+        /// A KITTI velodyne .bin sweep (default: a synthetic cloud of 125,635 points).
+        kitti: Option<PathBuf>,
+        /// Repetitions per measurement (median reported).
+        #[arg(long, default_value_t = 20)]
+        repeats: usize,
+        /// Frames in the replay log.
+        #[arg(long, default_value_t = 100)]
+        frames: usize,
+        /// Chunk compression of the log and both copies.
+        #[arg(long, default_value = "zstd", value_parser = ["zstd", "lz4", "none"])]
+        compression: String,
+    },
     /// The runtime's cost per frame per hop: N no-op stages against a plain loop.
     Runtime {
         /// Frames per run.
@@ -133,7 +153,31 @@ fn execute(command: Command) -> Result<ExitCode> {
             println!("{}: ok, {} nodes", pipeline.display(), resolved.nodes.len());
             Ok(ExitCode::SUCCESS)
         }
+        Command::Inspect { file } => {
+            print!("{}", crate::io::inspect::inspect(&file)?);
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Bench { what } => match what {
+            BenchCommand::Mcap {
+                kitti,
+                repeats,
+                frames,
+                compression,
+            } => {
+                let compression = match compression.as_str() {
+                    "zstd" => Some(mcap::Compression::Zstd),
+                    "lz4" => Some(mcap::Compression::Lz4),
+                    _ => None,
+                };
+                let b = bench::mcap::McapBench {
+                    kitti,
+                    repeats: repeats.max(1),
+                    frames: frames.max(1),
+                    compression,
+                };
+                print!("{}", bench::mcap::run(&b)?);
+                Ok(ExitCode::SUCCESS)
+            }
             BenchCommand::Runtime {
                 frames,
                 points,

@@ -1,7 +1,7 @@
 //! Which decoder a recorded point cloud needs, chosen by schema name and
 //! message encoding, and the decoding itself.
 
-use super::packed::DecodedCloud;
+use super::packed::{DecodedCloud, PackedField};
 use super::{foxglove, ros};
 use crate::error::{Error, Result};
 use crate::frame::Ecosystem;
@@ -30,6 +30,8 @@ pub struct CloudMessage {
     pub stamp_ns: u64,
     /// Coordinate frame.
     pub frame_id: String,
+    /// The message's fields, as declared.
+    pub fields: Vec<PackedField>,
     /// The points and label columns.
     pub cloud: DecodedCloud,
 }
@@ -76,6 +78,7 @@ impl CloudFormat {
                     stamp_ns: msg.stamp_ns,
                     frame_id: msg.frame_id.to_string(),
                     cloud: msg.packed.decode(label_fields)?,
+                    fields: msg.packed.fields,
                 })
             }
             Self::FoxgloveProtobuf | Self::FoxgloveJson => {
@@ -84,11 +87,14 @@ impl CloudFormat {
                 } else {
                     foxglove::decode_pointcloud_json(data)?
                 };
-                let cloud = foxglove::packed_view(&msg)?.decode(label_fields)?;
+                let packed = foxglove::packed_view(&msg)?;
+                let cloud = packed.decode(label_fields)?;
+                let fields = packed.fields;
                 Ok(CloudMessage {
                     stamp_ns: msg.timestamp.map_or(0, |t| t.to_ns()),
                     frame_id: msg.frame_id,
                     cloud,
+                    fields,
                 })
             }
         }

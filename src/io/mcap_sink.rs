@@ -13,6 +13,7 @@ use prost::Message as _;
 
 use super::mcap_source::ROLE_KEY;
 use super::packed::{encode_labelled, labelled_fields, LabelSource, LABELLED_POINT_STEP};
+use super::wire::WireWriter;
 use super::{foxglove, ros};
 use crate::error::{Error, Result};
 use crate::frame::{ClassTable, Ecosystem, Frame};
@@ -261,7 +262,9 @@ pub fn encode_labels(frame: &Frame, ros2: bool, out: &mut Vec<u8>) {
     let labels = LabelSource::predictions(frame);
     out.clear();
     if ros2 {
-        *out = ros::write_pointcloud2_cdr(
+        let writer = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), LABELLED_POINT_STEP, n));
+        *out = ros::write_pointcloud2(
+            writer,
             frame.stamp_ns,
             &frame.frame_id,
             &fields,

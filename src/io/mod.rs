@@ -3,6 +3,8 @@
 
 pub mod cloud;
 pub mod foxglove;
+pub mod inspect;
+mod mcap_feed;
 pub mod mcap_sink;
 pub mod mcap_source;
 pub mod packed;

@@ -3,7 +3,7 @@
 
 use super::packed::{Packed, PackedField};
 use super::scalar::Scalar;
-use super::wire::{CdrReader, CdrWriter, Ros1Reader, WireRead};
+use super::wire::{CdrReader, Ros1Reader, WireRead, WireWriter};
 use crate::error::{Error, Result};
 use crate::frame::{Box3, ClassTable};
 
@@ -89,14 +89,20 @@ pub fn parse_pointcloud2_ros1(data: &[u8]) -> Result<PointCloud2<'_>> {
     parse_body(&mut r, stamp_ns(sec as i64, nsec))
 }
 
-fn header(w: &mut CdrWriter, stamp_ns: u64, frame_id: &str) {
+fn header(w: &mut WireWriter, stamp_ns: u64, frame_id: &str) {
+    if w.is_ros1() {
+        w.u32(0); // seq
+    }
     w.i32((stamp_ns / 1_000_000_000) as i32);
     w.u32((stamp_ns % 1_000_000_000) as u32);
     w.string(frame_id);
 }
 
-/// Write a one-row ROS 2 PointCloud2; `fill` writes the `count × point_step` data bytes.
-pub fn write_pointcloud2_cdr(
+/// Write a one-row PointCloud2 in the writer's serialisation; `fill` writes the
+/// `count × point_step` data bytes.
+#[allow(clippy::too_many_arguments)]
+pub fn write_pointcloud2(
+    mut w: WireWriter,
     stamp_ns: u64,
     frame_id: &str,
     fields: &[PackedField],
@@ -105,7 +111,6 @@ pub fn write_pointcloud2_cdr(
     dense: bool,
     fill: impl FnOnce(&mut [u8]),
 ) -> Vec<u8> {
-    let mut w = CdrWriter::with_capacity(count * point_step + 64 * fields.len() + 64);
     header(&mut w, stamp_ns, frame_id);
     w.u32(1);
     w.u32(count as u32);
@@ -124,6 +129,11 @@ pub fn write_pointcloud2_cdr(
     w.finish()
 }
 
+/// Room a PointCloud2 of `count` points needs.
+pub fn pointcloud2_capacity(fields: usize, point_step: usize, count: usize) -> usize {
+    count * point_step + 64 * fields + 64
+}
+
 /// Rotation about +z as a quaternion (x, y, z, w).
 pub fn yaw_quaternion(yaw: f32) -> [f64; 4] {
     let h = yaw as f64 / 2.0;
@@ -133,7 +143,7 @@ pub fn yaw_quaternion(yaw: f32) -> [f64; 4] {
 /// Write boxes as a ROS 2 `vision_msgs/msg/Detection3DArray`: class name as
 /// `class_id`, the score, and the instance id as the detection `id`.
 pub fn write_detection3d_array_cdr(stamp_ns: u64, frame_id: &str, boxes: &[Box3], classes: &ClassTable) -> Vec<u8> {
-    let mut w = CdrWriter::with_capacity(64 + boxes.len() * 512);
+    let mut w = WireWriter::cdr(64 + boxes.len() * 512);
     header(&mut w, stamp_ns, frame_id);
     w.u32(boxes.len() as u32);
     for b in boxes {

@@ -177,26 +177,44 @@ impl<'a> WireRead<'a> for Ros1Reader<'a> {
     }
 }
 
-/// A little-endian CDR writer (encapsulation 0x0001).
-pub struct CdrWriter {
+/// A little-endian writer of either serialisation: CDR (encapsulation 0x0001,
+/// aligned, NUL-terminated strings) or ROS 1 (packed, bare strings).
+pub struct WireWriter {
     buf: Vec<u8>,
+    ros1: bool,
 }
 
-impl Default for CdrWriter {
+impl Default for WireWriter {
     fn default() -> Self {
-        Self::with_capacity(256)
+        Self::cdr(256)
     }
 }
 
-impl CdrWriter {
-    /// A writer with room for `n` bytes, the encapsulation header written.
-    pub fn with_capacity(n: usize) -> Self {
+impl WireWriter {
+    /// A CDR writer with room for `n` bytes, the encapsulation header written.
+    pub fn cdr(n: usize) -> Self {
         let mut buf = Vec::with_capacity(n + 4);
         buf.extend_from_slice(&[0, 1, 0, 0]);
-        Self { buf }
+        Self { buf, ros1: false }
+    }
+
+    /// A ROS 1 writer with room for `n` bytes.
+    pub fn ros1(n: usize) -> Self {
+        Self {
+            buf: Vec::with_capacity(n),
+            ros1: true,
+        }
+    }
+
+    /// Whether this writes ROS 1.
+    pub fn is_ros1(&self) -> bool {
+        self.ros1
     }
 
     fn align(&mut self, n: usize) {
+        if self.ros1 {
+            return;
+        }
         let rel = self.buf.len() - 4;
         let pad = (n - rel % n) % n;
         self.buf.resize(self.buf.len() + pad, 0);
@@ -224,11 +242,16 @@ impl CdrWriter {
         self.align(8);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
-    /// A string with its NUL terminator.
+    /// A string (CDR: with its NUL terminator).
     pub fn string(&mut self, s: &str) {
-        self.u32(s.len() as u32 + 1);
-        self.buf.extend_from_slice(s.as_bytes());
-        self.buf.push(0);
+        if self.ros1 {
+            self.u32(s.len() as u32);
+            self.buf.extend_from_slice(s.as_bytes());
+        } else {
+            self.u32(s.len() as u32 + 1);
+            self.buf.extend_from_slice(s.as_bytes());
+            self.buf.push(0);
+        }
     }
     /// A `uint8[]` sequence: length then bytes; returns the writable byte range.
     pub fn byte_seq(&mut self, n: usize) -> &mut [u8] {
@@ -249,7 +272,7 @@ mod tests {
 
     #[test]
     fn cdr_aligns_relative_to_the_body() {
-        let mut w = CdrWriter::default();
+        let mut w = WireWriter::default();
         w.u8(7);
         w.u32(0x0102_0304);
         w.string("ab");
@@ -263,6 +286,18 @@ mod tests {
         assert_eq!(r.string().unwrap(), "ab");
         assert_eq!(r.f64().unwrap(), 1.5);
         assert_eq!(r.remaining(), 0);
+    }
+
+    #[test]
+    fn ros1_is_packed_with_bare_strings() {
+        let mut w = WireWriter::ros1(16);
+        w.u8(1);
+        w.string("ab");
+        w.u32(9);
+        let bytes = w.finish();
+        assert_eq!(bytes, [1, 2, 0, 0, 0, b'a', b'b', 9, 0, 0, 0]);
+        let mut r = Ros1Reader::new(&bytes);
+        assert_eq!((r.u8().unwrap(), r.string().unwrap(), r.u32().unwrap()), (1, "ab", 9));
     }
 
     #[test]
