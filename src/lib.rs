@@ -7,6 +7,7 @@
 //! - [`io`]: MCAP files and the point-cloud, box and label messages in them;
 //! - [`runtime`]: threads, bounded channels, replicas, metrics, stopping;
 //! - [`pipeline`]: pipeline files (TOML), the operator registry, `--set` overrides;
+//! - [`sim`]: the simulated drive log (scene, ray casting, truth, weak labels);
 //! - [`ops`]: the built-in operators that are not tied to one format;
 //! - [`bench`]: the measured benchmarks behind `lidarflow bench`;
 //! - [`cli`]: the `lidarflow` command line.
@@ -19,6 +20,7 @@ pub mod io;
 pub mod ops;
 pub mod pipeline;
 pub mod runtime;
+pub mod sim;
 
 pub use error::{ConfigError, Error, Result};
 pub use frame::{ClassTable, Frame, PointCloud};

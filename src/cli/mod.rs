@@ -59,6 +59,25 @@ enum Command {
         /// The MCAP file.
         file: PathBuf,
     },
+    /// Write a simulated drive log: a procedural street scanned by a spinning
+    /// LiDAR, with per-point truth, boxes, weak labels and the ego pose.
+    Simulate {
+        /// Frames (10 Hz).
+        #[arg(long, default_value_t = 100)]
+        frames: u64,
+        /// Seed of the scene and the sensor noise (same seed, same bytes).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The output MCAP file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Weak labels per frame: a count (20, 50, 100, 200) or a share (0.1%).
+        #[arg(long, default_value = "20")]
+        labels_per_frame: String,
+        /// Sensor preset: hdl64, vlp32 or os128.
+        #[arg(long, default_value = "hdl64", value_parser = ["hdl64", "vlp32", "os128"])]
+        sensor: String,
+    },
     /// Measure lidarflow against a peer in the same run.
     Bench {
         #[command(subcommand)]
@@ -153,6 +172,30 @@ fn execute(command: Command) -> Result<ExitCode> {
             println!("{}: ok, {} nodes", pipeline.display(), resolved.nodes.len());
             Ok(ExitCode::SUCCESS)
         }
+        Command::Simulate {
+            frames,
+            seed,
+            out,
+            labels_per_frame,
+            sensor,
+        } => {
+            let classes = std::sync::Arc::new(crate::ClassTable::default());
+            let config = crate::sim::SimConfig {
+                seed,
+                frames: frames.max(1),
+                sensor: crate::sim::Sensor::preset(&sensor).expect("clap checked the preset"),
+                labels: crate::sim::LabelCount::parse(&labels_per_frame)?,
+                ..Default::default()
+            };
+            let mut pipeline = crate::Pipeline::new("simulate");
+            pipeline.source("source", crate::sim::SimSource::new(config, &classes, 0.0));
+            pipeline.sink(
+                "sink",
+                "source",
+                crate::io::drive_log::DriveLogWriter::create(&out, "/sim", classes)?,
+            );
+            finish_run(pipeline, None, true)
+        }
         Command::Inspect { file } => {
             print!("{}", crate::io::inspect::inspect(&file)?);
             Ok(ExitCode::SUCCESS)
@@ -203,9 +246,14 @@ fn execute(command: Command) -> Result<ExitCode> {
 fn run(path: &std::path::Path, sets: &[String], metrics: Option<PathBuf>, progress: bool) -> Result<ExitCode> {
     let ctx = BuildContext::default();
     let pipeline = pipeline::load(path, sets, &ctx)?;
+    tracing::info!("running pipeline '{}' from {}", pipeline.name(), path.display());
+    finish_run(pipeline, metrics, progress)
+}
+
+/// Run a built pipeline with Ctrl-C handling, print its metrics and outputs.
+fn finish_run(pipeline: crate::Pipeline, metrics: Option<PathBuf>, progress: bool) -> Result<ExitCode> {
     let stop = StopHandle::new();
     stop.stop_on_signals()?;
-    tracing::info!("running pipeline '{}' from {}", pipeline.name(), path.display());
     let options = RunOptions {
         stop,
         progress: progress && std::io::stderr().is_terminal(),

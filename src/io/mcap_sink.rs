@@ -1,21 +1,18 @@
 //! `mcap-sink`: labelled clouds and boxes written to MCAP, usually together
 //! with every channel of the input log.
 
-use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::io::BufWriter;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mcap::records::MessageHeader;
-use mcap::{Compression, WriteOptions, Writer};
+use mcap::Compression;
 use prost::Message as _;
 
-use super::mcap_source::ROLE_KEY;
+use super::mcap_out::{McapOut, Schema};
 use super::packed::{encode_labelled, labelled_fields, LabelSource, LABELLED_POINT_STEP};
 use super::wire::WireWriter;
 use super::{foxglove, ros};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::frame::{ClassTable, Ecosystem, Frame};
 use crate::pipeline::{OpSpec, ParamKind, ParamSpec};
 use crate::runtime::{NodeBody, Role, Sink};
@@ -91,21 +88,42 @@ impl Default for McapSinkOptions {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-enum Output {
-    Labels(bool),
-    Boxes(bool),
-}
+/// The schemas of the sink's outputs.
+pub const LABELS_ROS2: Schema = Schema {
+    name: ros::POINTCLOUD2_ROS2,
+    encoding: "ros2msg",
+    data: ros::POINTCLOUD2_MSG.as_bytes(),
+    message_encoding: "cdr",
+};
+/// `foxglove.PointCloud` in protobuf.
+pub const LABELS_FOXGLOVE: Schema = Schema {
+    name: foxglove::POINTCLOUD,
+    encoding: "protobuf",
+    data: foxglove::POINTCLOUD_DESCRIPTOR,
+    message_encoding: "protobuf",
+};
+/// `vision_msgs/msg/Detection3DArray` in CDR.
+pub const BOXES_ROS2: Schema = Schema {
+    name: ros::DETECTION3D_ARRAY,
+    encoding: "ros2msg",
+    data: ros::DETECTION3D_ARRAY_MSG.as_bytes(),
+    message_encoding: "cdr",
+};
+/// `foxglove.SceneUpdate` in protobuf.
+pub const BOXES_FOXGLOVE: Schema = Schema {
+    name: foxglove::SCENE_UPDATE,
+    encoding: "protobuf",
+    data: foxglove::SCENE_UPDATE_DESCRIPTOR,
+    message_encoding: "protobuf",
+};
 
 /// Writes labels and boxes per frame; the file is finished in [`Sink::finish`]
 /// (the runtime calls it after errors and Ctrl-C too) or, failing that, on drop.
 pub struct McapSink {
-    path: PathBuf,
-    writer: Option<Writer<BufWriter<File>>>,
+    out: McapOut,
     options: McapSinkOptions,
     classes: Arc<ClassTable>,
     passthrough_channels: HashMap<(u16, String), u16>,
-    output_channels: HashMap<Output, u16>,
     frames: u64,
     buffer: Vec<u8>,
 }
@@ -113,35 +131,20 @@ pub struct McapSink {
 impl McapSink {
     /// Create the output file (and its folder).
     pub fn create(path: &Path, options: McapSinkOptions, classes: Arc<ClassTable>) -> Result<Self> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
-        }
-        let file = File::create(path).map_err(|e| Error::file(path, e))?;
         let profile = if options.encoding == OutputEncoding::Ros2 {
             "ros2"
         } else {
             ""
         };
-        let writer = WriteOptions::new()
-            .compression(options.compression)
-            .profile(profile)
-            .library(concat!("lidarflow ", env!("CARGO_PKG_VERSION")))
-            .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|e| Error::msg(format!("{}: cannot start the MCAP file: {e}", path.display())))?;
+        let out = McapOut::create(path, options.compression, profile)?;
         Ok(Self {
-            path: path.to_path_buf(),
-            writer: Some(writer),
+            out,
             options,
             classes,
             passthrough_channels: HashMap::new(),
-            output_channels: HashMap::new(),
             frames: 0,
             buffer: Vec::new(),
         })
-    }
-
-    fn io(&self, e: mcap::McapError) -> Error {
-        Error::msg(format!("{}: {e}", self.path.display()))
     }
 
     fn ros2(&self, frame: &Frame) -> bool {
@@ -150,70 +153,6 @@ impl McapSink {
             OutputEncoding::Foxglove => false,
             OutputEncoding::Auto => frame.ecosystem == Ecosystem::Ros2,
         }
-    }
-
-    fn output_channel(&mut self, output: Output) -> Result<u16> {
-        if let Some(id) = self.output_channels.get(&output) {
-            return Ok(*id);
-        }
-        let (topic, role, schema, schema_encoding, schema_data, message_encoding) = match output {
-            Output::Labels(true) => (
-                &self.options.labels_topic,
-                "labels",
-                ros::POINTCLOUD2_ROS2,
-                "ros2msg",
-                ros::POINTCLOUD2_MSG.as_bytes(),
-                "cdr",
-            ),
-            Output::Labels(false) => (
-                &self.options.labels_topic,
-                "labels",
-                foxglove::POINTCLOUD,
-                "protobuf",
-                foxglove::POINTCLOUD_DESCRIPTOR,
-                "protobuf",
-            ),
-            Output::Boxes(true) => (
-                &self.options.boxes_topic,
-                "boxes",
-                ros::DETECTION3D_ARRAY,
-                "ros2msg",
-                ros::DETECTION3D_ARRAY_MSG.as_bytes(),
-                "cdr",
-            ),
-            Output::Boxes(false) => (
-                &self.options.boxes_topic,
-                "boxes",
-                foxglove::SCENE_UPDATE,
-                "protobuf",
-                foxglove::SCENE_UPDATE_DESCRIPTOR,
-                "protobuf",
-            ),
-        };
-        let topic = topic.clone();
-        let writer = self.writer.as_mut().expect("writer is open until finish");
-        let metadata = BTreeMap::from([(ROLE_KEY.to_string(), role.to_string())]);
-        let id = writer
-            .add_schema(schema, schema_encoding, schema_data)
-            .and_then(|s| writer.add_channel(s, &topic, message_encoding, &metadata))
-            .map_err(|e| Error::msg(format!("{}: {e}", self.path.display())))?;
-        self.output_channels.insert(output, id);
-        Ok(id)
-    }
-
-    fn write_message(&mut self, channel_id: u16, frame: &Frame, data: &[u8]) -> Result<()> {
-        let header = MessageHeader {
-            channel_id,
-            sequence: frame.seq as u32,
-            log_time: frame.log_time_ns,
-            publish_time: frame.log_time_ns,
-        };
-        let result = self
-            .writer
-            .as_mut()
-            .expect("writer is open until finish")
-            .write_to_known_channel(&header, data);
-        result.map_err(|e| self.io(e))
     }
 
     fn copy_passthrough(&mut self, frame: &Frame) -> Result<()> {
@@ -226,30 +165,19 @@ impl McapSink {
             let id = match self.passthrough_channels.get(&key) {
                 Some(id) => *id,
                 None => {
-                    let writer = self.writer.as_mut().expect("writer is open until finish");
-                    let schema_id = match &m.channel.schema {
-                        Some(s) => writer.add_schema(&s.name, &s.encoding, &s.data),
-                        None => Ok(0),
-                    };
-                    let id = schema_id
-                        .and_then(|s| writer.add_channel(s, topic, &m.channel.message_encoding, &m.channel.metadata))
-                        .map_err(|e| Error::msg(format!("{}: {e}", self.path.display())))?;
+                    let schema = m
+                        .channel
+                        .schema
+                        .as_ref()
+                        .map(|s| (s.name.as_str(), s.encoding.as_str(), &s.data[..]));
+                    let id = self
+                        .out
+                        .add_channel(topic, schema, &m.channel.message_encoding, &m.channel.metadata)?;
                     self.passthrough_channels.insert(key, id);
                     id
                 }
             };
-            let header = MessageHeader {
-                channel_id: id,
-                sequence: m.sequence,
-                log_time: m.log_time,
-                publish_time: m.publish_time,
-            };
-            let result = self
-                .writer
-                .as_mut()
-                .expect("writer is open until finish")
-                .write_to_known_channel(&header, &m.data);
-            result.map_err(|e| self.io(e))?;
+            self.out.write(id, m.sequence, m.log_time, m.publish_time, &m.data)?;
         }
         Ok(())
     }
@@ -292,32 +220,37 @@ impl Sink for McapSink {
             self.copy_passthrough(frame)?;
         }
         let ros2 = self.ros2(frame);
-        let mut buffer = std::mem::take(&mut self.buffer);
-        encode_labels(frame, ros2, &mut buffer);
-        let labels = self.output_channel(Output::Labels(ros2))?;
-        self.write_message(labels, frame, &buffer)?;
+        let (seq, t) = (frame.seq as u32, frame.log_time_ns);
+        encode_labels(frame, ros2, &mut self.buffer);
+        let labels = self.out.channel(
+            &self.options.labels_topic,
+            if ros2 { LABELS_ROS2 } else { LABELS_FOXGLOVE },
+            Some("labels"),
+        )?;
+        self.out.write(labels, seq, t, t, &self.buffer)?;
         let boxes = &frame.annotations.boxes;
         let encoded = if ros2 {
             ros::write_detection3d_array_cdr(frame.stamp_ns, &frame.frame_id, boxes, &self.classes)
         } else {
             foxglove::scene_update(frame.stamp_ns, &frame.frame_id, boxes, &self.classes).encode_to_vec()
         };
-        let channel = self.output_channel(Output::Boxes(ros2))?;
-        self.write_message(channel, frame, &encoded)?;
-        self.buffer = buffer;
+        let channel = self.out.channel(
+            &self.options.boxes_topic,
+            if ros2 { BOXES_ROS2 } else { BOXES_FOXGLOVE },
+            Some("boxes"),
+        )?;
+        self.out.write(channel, seq, t, t, &encoded)?;
         self.frames += 1;
         Ok(())
     }
 
     fn finish(&mut self) -> Result<()> {
-        if let Some(mut writer) = self.writer.take() {
-            writer.finish().map_err(|e| self.io(e))?;
-            tracing::info!("{}: finished, {} frames", self.path.display(), self.frames);
-        }
+        self.out.finish()?;
+        tracing::info!("{}: finished, {} frames", self.out.path().display(), self.frames);
         Ok(())
     }
 
     fn outputs(&self) -> Vec<PathBuf> {
-        vec![self.path.clone()]
+        vec![self.out.path().to_path_buf()]
     }
 }

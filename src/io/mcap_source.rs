@@ -87,6 +87,12 @@ enum ChannelRole {
     TruthCloud(CloudFormat),
     /// Truth boxes (foxglove.SceneUpdate).
     TruthBoxes,
+    /// Regions ignored in evaluation (foxglove.SceneUpdate).
+    TruthIgnore,
+    /// Weak labels (`lidarflow.WeakLabels`, json).
+    WeakLabels,
+    /// Poses (foxglove.FrameTransform); the one whose child is the cloud's frame is the ego pose.
+    Pose,
     /// lidarflow's labelled output clouds.
     OwnCloud(CloudFormat),
     /// lidarflow's output boxes.
@@ -106,7 +112,15 @@ fn classify(channel: &Channel<'_>, requested: &[String]) -> Result<ChannelRole> 
             .map(ChannelRole::Process)
             .ok_or_else(|| unsupported(&channel.topic, schema, &channel.message_encoding));
     }
+    if schema == super::drive_log::WEAK_LABELS && channel.message_encoding == "json" {
+        return Ok(ChannelRole::WeakLabels);
+    }
+    if schema == foxglove::FRAME_TRANSFORM && channel.message_encoding == "protobuf" {
+        return Ok(ChannelRole::Pose);
+    }
+    let ignore = role == Some("truth-ignore") || channel.topic.ends_with("/truth/ignore");
     Ok(match (format, schema) {
+        (None, foxglove::SCENE_UPDATE) if channel.message_encoding == "protobuf" && ignore => ChannelRole::TruthIgnore,
         (Some(f), _) if truth => ChannelRole::TruthCloud(f),
         (Some(f), _) if own => ChannelRole::OwnCloud(f),
         (Some(f), _) if requested.is_empty() => ChannelRole::Process(f),
@@ -265,6 +279,67 @@ impl McapSource {
                 a.semantic = column(&decoded, "semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
                 a.instance = column(&decoded, "instance");
                 a.cluster = column(&decoded, "cluster");
+            }
+            ChannelRole::WeakLabels => {
+                let bad =
+                    |what: &str| self.message_error(m, Error::Decode(format!("invalid lidarflow.WeakLabels: {what}")));
+                let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| bad(&e.to_string()))?;
+                let (Some(points), Some(classes)) = (v["points"].as_array(), v["classes"].as_array()) else {
+                    return Err(bad("needs 'points' and 'classes' arrays"));
+                };
+                if points.len() != classes.len() {
+                    return Err(bad("'points' and 'classes' differ in length"));
+                }
+                // Indices are the message's own; map them to the working cloud (dropped points have no label).
+                let working: HashMap<u32, u32> = match &frame.layout.kept {
+                    Some(kept) => kept.iter().enumerate().map(|(w, &i)| (i, w as u32)).collect(),
+                    None => HashMap::new(),
+                };
+                frame.weak_labels.clear();
+                for (p, c) in points.iter().zip(classes) {
+                    let (Some(p), Some(c)) = (p.as_u64(), c.as_u64()) else {
+                        return Err(bad("indices and classes must be integers"));
+                    };
+                    let point = if frame.layout.kept.is_some() {
+                        working.get(&(p as u32)).copied()
+                    } else {
+                        Some(p as u32)
+                    };
+                    match point {
+                        Some(point) if (point as usize) < frame.len() => frame
+                            .weak_labels
+                            .push(crate::frame::WeakLabel { point, class: c as u16 }),
+                        Some(_) => {
+                            return Err(bad(&format!(
+                                "point {p} is beyond the cloud's {} points",
+                                frame.layout.input_points
+                            )))
+                        }
+                        None => {}
+                    }
+                }
+            }
+            ChannelRole::Pose => {
+                let tf = <foxglove::FrameTransform as prost::Message>::decode(&m.data[..]).map_err(|e| {
+                    self.message_error(m, Error::Decode(format!("invalid foxglove.FrameTransform: {e}")))
+                })?;
+                if tf.child_frame_id == frame.frame_id {
+                    let t = tf.translation.unwrap_or_default();
+                    let q = tf.rotation.unwrap_or(foxglove::Quaternion {
+                        w: 1.0,
+                        ..Default::default()
+                    });
+                    frame.ego_pose = Some(crate::frame::Pose {
+                        translation: [t.x, t.y, t.z],
+                        rotation: [q.x, q.y, q.z, q.w],
+                    });
+                }
+            }
+            ChannelRole::TruthIgnore => {
+                let update = <foxglove::SceneUpdate as prost::Message>::decode(&m.data[..])
+                    .map_err(|e| self.message_error(m, Error::Decode(format!("invalid foxglove.SceneUpdate: {e}"))))?;
+                frame.truth.get_or_insert_with(GroundTruth::default).ignore =
+                    foxglove::boxes_from_scene_update(&update);
             }
             ChannelRole::TruthBoxes | ChannelRole::OwnBoxes => {
                 let update = <foxglove::SceneUpdate as prost::Message>::decode(&m.data[..])

@@ -2,9 +2,11 @@
 //! and box messages inside them (ROS 2 CDR, ROS 1, Foxglove protobuf/JSON).
 
 pub mod cloud;
+pub mod drive_log;
 pub mod foxglove;
 pub mod inspect;
 mod mcap_feed;
+pub mod mcap_out;
 pub mod mcap_sink;
 pub mod mcap_source;
 pub mod packed;
@@ -15,4 +17,4 @@ pub mod wire;
 use crate::pipeline::OpSpec;
 
 /// The operators this module registers.
-pub(crate) const OPS: [OpSpec; 2] = [mcap_source::SPEC, mcap_sink::SPEC];
+pub(crate) const OPS: [OpSpec; 3] = [mcap_source::SPEC, mcap_sink::SPEC, drive_log::SPEC];

@@ -15,6 +15,8 @@ use crate::pipeline::OpSpec;
 pub static ALL: &[OpSpec] = &[
     crate::io::OPS[0],
     crate::io::OPS[1],
+    crate::sim::SPEC,
+    crate::io::OPS[2],
     bench_source::SPEC,
     identity::SPEC,
     null_sink::SPEC,

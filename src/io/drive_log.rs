@@ -1,0 +1,215 @@
+//! Drive logs: a LiDAR cloud per frame with its ground truth, weak labels and
+//! ego pose, as the simulator and the KITTI converter write them and
+//! `mcap-source` reads them back.
+//!
+//! Topics under a prefix (`/sim`, `/kitti`): `{prefix}/velo/pointcloud`
+//! (PointCloud2, cdr), `{prefix}/truth/labels` (the MCAP sink's labelled layout
+//! with semantic and instance), `{prefix}/truth/boxes` and
+//! `{prefix}/truth/ignore` (foxglove.SceneUpdate), `{prefix}/weak_labels`
+//! (`lidarflow.WeakLabels`, json) and `/tf` (foxglove.FrameTransform).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use prost::Message as _;
+
+use super::foxglove::{self, FrameTransform, Quaternion, Timestamp, Vector3};
+use super::mcap_out::{McapOut, Schema};
+use super::mcap_sink::{BOXES_FOXGLOVE, LABELS_ROS2};
+use super::packed::{encode_labelled, labelled_fields, LabelSource, PackedField, LABELLED_POINT_STEP};
+use super::ros;
+use super::scalar::Scalar;
+use super::wire::WireWriter;
+use crate::error::Result;
+use crate::frame::{ClassTable, Frame};
+use crate::pipeline::{OpSpec, ParamKind, ParamSpec};
+use crate::runtime::{NodeBody, Role, Sink};
+
+/// Schema name of weak-label messages.
+pub const WEAK_LABELS: &str = "lidarflow.WeakLabels";
+const WEAK_LABELS_SCHEMA: Schema = Schema {
+    name: WEAK_LABELS,
+    encoding: "jsonschema",
+    data: include_bytes!("../../data_schema/lidarflow/WeakLabels.schema.json"),
+    message_encoding: "json",
+};
+const TRANSFORM: Schema = Schema {
+    name: foxglove::FRAME_TRANSFORM,
+    encoding: "protobuf",
+    data: foxglove::FRAME_TRANSFORM_DESCRIPTOR,
+    message_encoding: "protobuf",
+};
+
+pub(super) const SPEC: OpSpec = OpSpec {
+    name: "drive-log-sink",
+    role: Role::Sink,
+    summary: "Records frames as a drive log: the cloud, its ground truth (labels, boxes, ignore regions), weak labels and ego pose (what `lidarflow simulate` writes).",
+    params: &[
+        ParamSpec { name: "path", kind: ParamKind::Path, default: None, doc: "the output MCAP file" },
+        ParamSpec { name: "prefix", kind: ParamKind::Str, default: Some("\"/sim\""), doc: "topic prefix (/sim, /kitti)" },
+    ],
+    replicable: false,
+    build: |p, ctx| Ok(NodeBody::Sink(Box::new(DriveLogWriter::create(&p.path("path"), p.str("prefix"), ctx.classes.clone())?))),
+};
+
+/// Writes drive logs; see the module docs.
+pub struct DriveLogWriter {
+    out: McapOut,
+    prefix: String,
+    classes: Arc<ClassTable>,
+    frames: u64,
+}
+
+fn cloud_fields(frame: &Frame) -> (Vec<PackedField>, usize) {
+    let f = |name: &str, offset: usize, scalar: Scalar| PackedField {
+        name: name.into(),
+        offset,
+        scalar,
+        count: 1,
+    };
+    let mut fields = vec![
+        f("x", 0, Scalar::F32),
+        f("y", 4, Scalar::F32),
+        f("z", 8, Scalar::F32),
+        f("intensity", 12, Scalar::F32),
+    ];
+    let mut step = 16;
+    if frame.points.ring.is_some() {
+        fields.push(f("ring", 16, Scalar::U16));
+        step = 20;
+    }
+    if frame.points.time.is_some() {
+        fields.push(f("time", 20, Scalar::F32));
+        step = 24;
+    }
+    (fields, step)
+}
+
+impl DriveLogWriter {
+    /// Create the log at `path` with topics under `prefix`.
+    pub fn create(path: &Path, prefix: &str, classes: Arc<ClassTable>) -> Result<Self> {
+        let out = McapOut::create(path, Some(mcap::Compression::Zstd), "ros2")?;
+        Ok(Self {
+            out,
+            prefix: prefix.trim_end_matches('/').to_string(),
+            classes,
+            frames: 0,
+        })
+    }
+
+    fn cloud_message(frame: &Frame) -> Vec<u8> {
+        let p = &frame.points;
+        let (fields, step) = cloud_fields(frame);
+        let n = p.len();
+        let w = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), step, n));
+        ros::write_pointcloud2(w, frame.stamp_ns, &frame.frame_id, &fields, step, n, true, |data| {
+            for (i, d) in data.chunks_exact_mut(step).enumerate() {
+                d[0..4].copy_from_slice(&p.x[i].to_le_bytes());
+                d[4..8].copy_from_slice(&p.y[i].to_le_bytes());
+                d[8..12].copy_from_slice(&p.z[i].to_le_bytes());
+                d[12..16].copy_from_slice(&p.intensity[i].to_le_bytes());
+                if let Some(ring) = &p.ring {
+                    d[16..18].copy_from_slice(&ring[i].to_le_bytes());
+                }
+                if let Some(time) = &p.time {
+                    d[20..24].copy_from_slice(&time[i].to_le_bytes());
+                }
+            }
+        })
+    }
+}
+
+impl Sink for DriveLogWriter {
+    fn write(&mut self, frame: &Frame) -> Result<()> {
+        let (seq, t) = (frame.seq as u32, frame.log_time_ns);
+        let prefix = self.prefix.clone();
+        let cloud = Self::cloud_message(frame);
+        let id = self
+            .out
+            .channel(&format!("{prefix}/velo/pointcloud"), LABELS_ROS2, None)?;
+        self.out.write(id, seq, t, t, &cloud)?;
+        if let Some(truth) = &frame.truth {
+            let labels = LabelSource {
+                semantic: truth.semantic.as_deref(),
+                instance: truth.instance.as_deref(),
+                cluster: None,
+            };
+            let fields = labelled_fields();
+            let n = frame.layout.input_points;
+            let w = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), LABELLED_POINT_STEP, n));
+            let data = ros::write_pointcloud2(
+                w,
+                frame.stamp_ns,
+                &frame.frame_id,
+                &fields,
+                LABELLED_POINT_STEP,
+                n,
+                true,
+                |d| encode_labelled(frame, labels, d),
+            );
+            let id = self
+                .out
+                .channel(&format!("{prefix}/truth/labels"), LABELS_ROS2, Some("truth-labels"))?;
+            self.out.write(id, seq, t, t, &data)?;
+            let boxes =
+                foxglove::scene_update(frame.stamp_ns, &frame.frame_id, &truth.boxes, &self.classes).encode_to_vec();
+            let id = self
+                .out
+                .channel(&format!("{prefix}/truth/boxes"), BOXES_FOXGLOVE, Some("truth-boxes"))?;
+            self.out.write(id, seq, t, t, &boxes)?;
+            if !truth.ignore.is_empty() {
+                let ignore = foxglove::scene_update(frame.stamp_ns, &frame.frame_id, &truth.ignore, &self.classes)
+                    .encode_to_vec();
+                let id = self
+                    .out
+                    .channel(&format!("{prefix}/truth/ignore"), BOXES_FOXGLOVE, Some("truth-ignore"))?;
+                self.out.write(id, seq, t, t, &ignore)?;
+            }
+        }
+        if !frame.weak_labels.is_empty() {
+            let to_input = |i: u32| frame.layout.kept.as_ref().map_or(i, |k| k[i as usize]);
+            let json = serde_json::json!({
+                "stamp_ns": frame.stamp_ns,
+                "frame_id": frame.frame_id,
+                "points": frame.weak_labels.iter().map(|w| to_input(w.point)).collect::<Vec<_>>(),
+                "classes": frame.weak_labels.iter().map(|w| w.class).collect::<Vec<_>>(),
+            });
+            let id = self.out.channel(
+                &format!("{prefix}/weak_labels"),
+                WEAK_LABELS_SCHEMA,
+                Some("weak-labels"),
+            )?;
+            self.out.write(id, seq, t, t, json.to_string().as_bytes())?;
+        }
+        if let Some(pose) = frame.ego_pose {
+            let [x, y, z] = pose.translation;
+            let [qx, qy, qz, qw] = pose.rotation;
+            let tf = FrameTransform {
+                timestamp: Some(Timestamp::from_ns(frame.stamp_ns)),
+                parent_frame_id: "world".into(),
+                child_frame_id: frame.frame_id.clone(),
+                translation: Some(Vector3 { x, y, z }),
+                rotation: Some(Quaternion {
+                    x: qx,
+                    y: qy,
+                    z: qz,
+                    w: qw,
+                }),
+            };
+            let id = self.out.channel("/tf", TRANSFORM, Some("ego-pose"))?;
+            self.out.write(id, seq, t, t, &tf.encode_to_vec())?;
+        }
+        self.frames += 1;
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        self.out.finish()?;
+        tracing::info!("{}: finished, {} frames", self.out.path().display(), self.frames);
+        Ok(())
+    }
+
+    fn outputs(&self) -> Vec<PathBuf> {
+        vec![self.out.path().to_path_buf()]
+    }
+}
