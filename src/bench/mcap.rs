@@ -19,6 +19,7 @@ use super::median;
 use crate::error::{Error, Result};
 use crate::frame::{ClassTable, Frame, PointCloud};
 use crate::io::cloud::CloudFormat;
+use crate::io::kitti::read_velodyne;
 use crate::io::mcap_sink::{encode_labels, McapSink, McapSinkOptions};
 use crate::io::mcap_source::{McapSource, McapSourceOptions};
 use crate::io::packed::PackedField;
@@ -39,24 +40,6 @@ pub struct McapBench {
     pub frames: usize,
     /// Chunk compression of the replay log and both copies.
     pub compression: Option<Compression>,
-}
-
-/// Read a KITTI velodyne sweep (float32 x, y, z, reflectance).
-pub fn read_kitti_bin(path: &Path) -> Result<PointCloud> {
-    let bytes = std::fs::read(path).map_err(|e| Error::file(path, e))?;
-    if bytes.len() % 16 != 0 {
-        return Err(Error::Decode(format!(
-            "{}: {} bytes is not a multiple of 16",
-            path.display(),
-            bytes.len()
-        )));
-    }
-    let mut cloud = PointCloud::with_capacity(bytes.len() / 16);
-    for p in bytes.chunks_exact(16) {
-        let v = |k: usize| f32::from_le_bytes(p[4 * k..4 * k + 4].try_into().unwrap());
-        cloud.push(v(0), v(1), v(2), v(3));
-    }
-    Ok(cloud)
 }
 
 fn xyzi_fields() -> Vec<PackedField> {
@@ -199,7 +182,7 @@ fn replay(input: &Path, output: &Path, compression: Option<Compression>) -> Resu
 /// Run the benchmark; returns the report text.
 pub fn run(b: &McapBench) -> Result<String> {
     let cloud = match &b.kitti {
-        Some(path) => read_kitti_bin(path)?,
+        Some(path) => read_velodyne(path)?,
         None => synthetic_cloud(125_635, 7),
     };
     let n = cloud.len();

@@ -3,6 +3,7 @@
 
 pub mod mcap;
 pub mod runtime;
+pub mod sim;
 
 use std::time::Duration;
 

@@ -78,6 +78,11 @@ enum Command {
         #[arg(long, default_value = "hdl64", value_parser = ["hdl64", "vlp32", "os128"])]
         sensor: String,
     },
+    /// Convert a dataset into a drive log (MCAP).
+    Convert {
+        #[command(subcommand)]
+        what: ConvertCommand,
+    },
     /// Measure lidarflow against a peer in the same run.
     Bench {
         #[command(subcommand)]
@@ -86,7 +91,32 @@ enum Command {
 }
 
 #[derive(Debug, Subcommand)]
+enum ConvertCommand {
+    /// KITTI velodyne sweeps (object benchmark, raw drive, odometry/SemanticKITTI
+    /// sequence, or a folder of .bin files) with label_2 boxes and SemanticKITTI labels.
+    Kitti {
+        /// The dataset folder.
+        dir: PathBuf,
+        /// The output MCAP file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Weak labels per frame sampled from SemanticKITTI labels: a count or a share (0.1%).
+        #[arg(long, default_value = "20")]
+        labels_per_frame: String,
+        /// Seed of the weak-label sampling.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+#[derive(Debug, Subcommand)]
 enum BenchCommand {
+    /// Simulator frames/s on 1 and 2 threads; the grid against testing every primitive.
+    Sim {
+        /// Frames per configuration.
+        #[arg(long, default_value_t = 20)]
+        frames: u64,
+    },
     /// Decode/encode throughput per encoding, and a replay against a plain copy with the mcap crate.
     Mcap {
         /// A KITTI velodyne .bin sweep (default: a synthetic cloud of 125,635 points).
@@ -196,11 +226,36 @@ fn execute(command: Command) -> Result<ExitCode> {
             );
             finish_run(pipeline, None, true)
         }
+        Command::Convert {
+            what:
+                ConvertCommand::Kitti {
+                    dir,
+                    out,
+                    labels_per_frame,
+                    seed,
+                },
+        } => {
+            let labels = crate::sim::LabelCount::parse(&labels_per_frame)?;
+            let report = crate::io::kitti::convert(&dir, &out, labels, seed)?;
+            println!(
+                "wrote {}: {} frames ({} with boxes, {} with point labels, {} warnings)",
+                out.display(),
+                report.frames,
+                report.with_boxes,
+                report.with_labels,
+                report.warnings.len()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Inspect { file } => {
             print!("{}", crate::io::inspect::inspect(&file)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench { what } => match what {
+            BenchCommand::Sim { frames } => {
+                print!("{}", bench::sim::run(frames.max(1))?);
+                Ok(ExitCode::SUCCESS)
+            }
             BenchCommand::Mcap {
                 kitti,
                 repeats,

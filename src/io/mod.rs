@@ -5,6 +5,7 @@ pub mod cloud;
 pub mod drive_log;
 pub mod foxglove;
 pub mod inspect;
+pub mod kitti;
 mod mcap_feed;
 pub mod mcap_out;
 pub mod mcap_sink;

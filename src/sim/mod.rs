@@ -205,6 +205,16 @@ impl Simulator {
         [x, EGO_Y, road_z(x, EGO_Y) + self.config.sensor.height]
     }
 
+    /// The scene at frame `k`, indexed for casting, and the sensor position.
+    pub fn grid(&self, k: u64) -> (Grid, [f32; 3]) {
+        let origin = self.sensor_position(k);
+        let (prims, _) = self.scene.at(k as f32 / self.config.rate_hz);
+        (
+            Grid::build(prims, [origin[0], origin[1]], self.config.sensor.max_range + 5.0, 4.0),
+            origin,
+        )
+    }
+
     /// Render frame `k`: points in the sensor frame (`velo_link`), truth, weak labels, ego pose.
     pub fn frame(&self, k: u64) -> Frame {
         let c = &self.config;

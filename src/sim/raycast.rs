@@ -196,6 +196,33 @@ impl Grid {
         &self.prims[i as usize]
     }
 
+    /// The nearest hit found by testing every primitive: the reference the grid is measured against.
+    pub fn cast_brute(&self, o: [f32; 3], d: [f32; 3], max_t: f32) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        for (id, p) in self.prims.iter().enumerate() {
+            if let Some((t, normal)) = intersect(&p.shape, o, d) {
+                if t <= max_t && best.is_none_or(|b| t < b.t) {
+                    best = Some(Hit {
+                        t,
+                        prim: id as u32,
+                        normal,
+                    });
+                }
+            }
+        }
+        best
+    }
+
+    /// Primitives indexed.
+    pub fn len(&self) -> usize {
+        self.prims.len()
+    }
+
+    /// Whether no primitive is indexed.
+    pub fn is_empty(&self) -> bool {
+        self.prims.is_empty()
+    }
+
     /// The nearest hit within `max_t` along the unit ray `o + t·d`.
     pub fn cast(&self, o: [f32; 3], d: [f32; 3], max_t: f32) -> Option<Hit> {
         let mut best: Option<Hit> = None;
@@ -326,5 +353,14 @@ mod tests {
         assert!((hit.t - 2.5).abs() < 1e-5);
         let hit = grid.cast([200.0 - 130.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 120.0).unwrap();
         assert_eq!(grid.prim(hit.prim).instance, 33, "the nearest from the other side");
+        for k in 0..200 {
+            let a = k as f32 * 0.031;
+            let (o, d) = ([1.0, 0.5, 0.2], [a.cos() * 0.99, a.sin() * 0.99, 0.141]);
+            assert_eq!(
+                grid.cast(o, d, 120.0).map(|h| h.prim),
+                grid.cast_brute(o, d, 120.0).map(|h| h.prim),
+                "ray {k}"
+            );
+        }
     }
 }

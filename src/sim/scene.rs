@@ -216,12 +216,12 @@ impl Builder<'_> {
         self.stuff(
             plane([-SLOPE, CAMBER, 1.0], g(0.0, 0.0), [x0, 0.0, x1, ROAD_HALF]),
             "road",
-            0.12,
+            0.3,
         );
         self.stuff(
             plane([-SLOPE, -CAMBER, 1.0], g(0.0, 0.0), [x0, -ROAD_HALF, x1, 0.0]),
             "road",
-            0.12,
+            0.3,
         );
         for side in [-1.0f32, 1.0] {
             let edge = road_z(0.0, ROAD_HALF) + CURB;
@@ -233,7 +233,7 @@ impl Builder<'_> {
             self.stuff(
                 plane([-SLOPE, 0.0, 1.0], [0.0, 0.0, edge], [x0, y_lo, x1, y_hi]),
                 "sidewalk",
-                0.22,
+                0.4,
             );
             // The curb's face, in 20 m pieces so the grid stays fine.
             let mut x = x0;
@@ -248,7 +248,7 @@ impl Builder<'_> {
                         yaw: 0.0,
                     },
                     "sidewalk",
-                    0.25,
+                    0.4,
                 );
                 x += len;
             }
@@ -262,7 +262,7 @@ impl Builder<'_> {
             self.stuff(
                 plane([-SLOPE, -side * 0.03, 1.0], p, [x0, t_lo, x1, t_hi]),
                 "terrain",
-                0.3,
+                0.45,
             );
         }
     }
@@ -273,7 +273,7 @@ impl Builder<'_> {
             while x < x1 {
                 let len = self.rng.range(10.0, 28.0);
                 let height = self.rng.range(6.0, 20.0);
-                let setback = self.rng.range(14.0, 20.0);
+                let setback = self.rng.range(10.5, 16.0);
                 let depth = 10.0;
                 let z0 = ground_z(x, side * setback);
                 let cy = side * (setback + depth / 2.0);
@@ -284,7 +284,7 @@ impl Builder<'_> {
                         yaw: 0.0,
                     },
                     "building",
-                    0.35,
+                    0.45,
                 );
                 // A recess or a protrusion on part of the facade.
                 if self.rng.chance(0.6) {
@@ -300,7 +300,7 @@ impl Builder<'_> {
                             yaw: 0.0,
                         },
                         "building",
-                        0.4,
+                        0.5,
                     );
                 }
                 let gap = self.rng.range(3.0, 12.0);
@@ -315,7 +315,7 @@ impl Builder<'_> {
                             yaw: 0.0,
                         },
                         "fence",
-                        0.3,
+                        0.45,
                     );
                 }
                 x += len + gap;
@@ -339,7 +339,7 @@ impl Builder<'_> {
                         z1: z + h,
                     },
                     "pole",
-                    0.45,
+                    0.55,
                 );
                 if self.rng.chance(0.5) {
                     let c = [x, y - side * 0.1, z + self.rng.range(2.2, 3.0)];
@@ -371,7 +371,7 @@ impl Builder<'_> {
                             z1: z + trunk_h,
                         },
                         "trunk",
-                        0.3,
+                        0.4,
                     );
                     let crown = self.rng.range(1.2, 2.4);
                     for _ in 0..4 + self.rng.below(4) {
@@ -381,7 +381,7 @@ impl Builder<'_> {
                             z + trunk_h + crown * self.rng.range(0.5, 1.3),
                         ];
                         let r = crown * self.rng.range(0.55, 0.9);
-                        self.stuff(Shape::Sphere { c, r }, "vegetation", 0.42);
+                        self.stuff(Shape::Sphere { c, r }, "vegetation", 0.5);
                     }
                 } else {
                     for _ in 0..1 + self.rng.below(3) {
@@ -391,10 +391,10 @@ impl Builder<'_> {
                             y + self.rng.range(-0.5, 0.5),
                             z + r * 0.6,
                         ];
-                        self.stuff(Shape::Sphere { c, r }, "vegetation", 0.4);
+                        self.stuff(Shape::Sphere { c, r }, "vegetation", 0.5);
                     }
                 }
-                x += self.rng.range(8.0, 20.0);
+                x += self.rng.range(5.0, 12.0);
             }
         }
     }
@@ -418,7 +418,7 @@ impl Builder<'_> {
             score: 1.0,
             instance: 0,
         };
-        let refl = self.rng.range(0.35, 0.7);
+        let refl = self.rng.range(0.45, 0.9);
         let parts = [
             (
                 Shape::Box {
@@ -462,7 +462,7 @@ impl Builder<'_> {
                     z1: z + h - 0.28,
                 },
                 "person",
-                0.3,
+                0.45,
             ),
             (
                 Shape::Sphere {
@@ -470,7 +470,7 @@ impl Builder<'_> {
                     r: 0.13,
                 },
                 "person",
-                0.28,
+                0.45,
             ),
         ];
         self.thing("person", bbox, speed, &parts);
@@ -495,7 +495,7 @@ impl Builder<'_> {
                     yaw,
                 },
                 "bicyclist",
-                0.5,
+                0.6,
             ),
             (
                 Shape::Cylinder {
@@ -505,7 +505,7 @@ impl Builder<'_> {
                     z1: z + 1.5,
                 },
                 "bicyclist",
-                0.3,
+                0.45,
             ),
             (
                 Shape::Sphere {
@@ -513,7 +513,7 @@ impl Builder<'_> {
                     r: 0.12,
                 },
                 "bicyclist",
-                0.3,
+                0.45,
             ),
         ];
         self.thing("bicyclist", bbox, speed, &parts);
@@ -523,11 +523,11 @@ impl Builder<'_> {
         let pi = std::f32::consts::PI;
         let mut x = x0 + self.rng.range(0.0, 8.0);
         while x < x1 {
-            // Parked cars along both edges, a few parked across driveways.
+            // Parked cars along both edges, some parked at an angle.
             let side = if self.rng.chance(0.5) { 1.0 } else { -1.0 };
             if self.rng.chance(0.15) {
-                let yaw = pi / 2.0 + self.rng.range(-0.2, 0.2);
-                self.car(x, side * (SIDEWALK_OUT + 2.3), yaw, 0.0);
+                let yaw = side * self.rng.range(0.3, 0.7);
+                self.car(x, side * (ROAD_HALF - 1.3), yaw, 0.0);
             } else {
                 let turned = if self.rng.chance(0.2) { pi } else { 0.0 };
                 let yaw = self.rng.range(-0.06, 0.06) + turned;
