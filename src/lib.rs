@@ -5,6 +5,7 @@
 //!
 //! - [`frame`]: the [`Frame`] that travels the pipeline and the shared [`ClassTable`];
 //! - [`io`]: MCAP files and the point-cloud, box and label messages in them;
+//! - [`geometry`]: octree, k-NN graph, normals and curvature;
 //! - [`runtime`]: threads, bounded channels, replicas, metrics, stopping;
 //! - [`pipeline`]: pipeline files (TOML), the operator registry, `--set` overrides;
 //! - [`sim`]: the simulated drive log (scene, ray casting, truth, weak labels);
@@ -16,6 +17,7 @@ pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod frame;
+pub mod geometry;
 pub mod io;
 pub mod ops;
 pub mod pipeline;

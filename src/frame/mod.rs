@@ -195,6 +195,27 @@ pub struct KnnGraph {
     pub sq_dists: Vec<f32>,
 }
 
+/// What the merge stage needs to know about one cluster.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ClusterStats {
+    /// Points in the cluster.
+    pub size: u32,
+    /// Mean position.
+    pub centroid: [f32; 3],
+    /// Axis-aligned bounds: minimum corner.
+    pub min: [f32; 3],
+    /// Axis-aligned bounds: maximum corner.
+    pub max: [f32; 3],
+    /// Standard deviations along the principal axes, largest first (PCA extents).
+    pub principal_sd: [f32; 3],
+    /// Mean intensity.
+    pub mean_intensity: f32,
+    /// Mean of the members' unit normals (not renormalised: its length says how flat the cluster is).
+    pub mean_normal: [f32; 3],
+    /// Class of the weak label the cluster holds, 0 when none.
+    pub label: u16,
+}
+
 /// The slots the stages fill, in the order the pipeline computes them.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Annotations {
@@ -204,8 +225,14 @@ pub struct Annotations {
     pub normals: Option<Vec<[f32; 3]>>,
     /// Normalised curvature 3·λ0/Σλ in [0, 1] per point (geometry stage).
     pub curvature: Option<Vec<f32>>,
-    /// Region-expansion cluster id per point (expansion stage).
+    /// Degenerate-neighbourhood flags per point (`geometry::normals::FLAG_*`; 0 = well defined).
+    pub surface_flags: Option<Vec<u8>>,
+    /// Region-expansion cluster id per point, from 1 (expansion stage).
     pub cluster: Option<Vec<u32>>,
+    /// Statistics of each cluster; `clusters[id - 1]` describes cluster `id`.
+    pub clusters: Vec<ClusterStats>,
+    /// Pseudo label per point: the weak label of its cluster, 0 where none (expansion stage).
+    pub pseudo_labels: Option<Vec<u16>>,
     /// Merged segment id per point (merge stage).
     pub segment: Option<Vec<u32>>,
     /// Predicted semantic class per point (network stage).

@@ -17,6 +17,7 @@ pub static ALL: &[OpSpec] = &[
     crate::io::OPS[1],
     crate::sim::SPEC,
     crate::io::OPS[2],
+    crate::geometry::SPEC,
     bench_source::SPEC,
     identity::SPEC,
     null_sink::SPEC,

@@ -1,0 +1,138 @@
+//! The geometric front end on real KITTI sweeps, 1 and 2 threads, with the
+//! `kiddo` k-d tree measured in the same run on the same frame.
+//!
+//! `cargo bench --bench geometry -- ../shared/data/kitti/000000.bin [more.bin]`
+//! (without arguments it uses ../shared/data/kitti/*.bin when present).
+
+use std::num::NonZero;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use lidarflow::geometry::{surface, Octree};
+use lidarflow::io::kitti::read_velodyne;
+use rayon::prelude::*;
+
+const RUNS: usize = 5;
+
+fn median_ms(mut f: impl FnMut()) -> f64 {
+    let mut t: Vec<f64> = (0..RUNS)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[RUNS / 2]
+}
+
+fn frames() -> Vec<PathBuf> {
+    let args: Vec<PathBuf> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .map(PathBuf::from)
+        .collect();
+    if !args.is_empty() {
+        return args;
+    }
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti");
+    let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map(|d| {
+            d.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "bin"))
+                .collect()
+        })
+        .unwrap_or_default();
+    found.sort();
+    found
+}
+
+fn main() {
+    let frames = frames();
+    if frames.is_empty() {
+        eprintln!("SKIP: no KITTI frames given and ../shared/data/kitti is absent");
+        return;
+    }
+    for path in frames {
+        let cloud = read_velodyne(&path).expect("read the frame");
+        let n = cloud.len();
+        let pts: Vec<[f32; 3]> = (0..n).map(|i| [cloud.x[i], cloud.y[i], cloud.z[i]]).collect();
+        println!("\n{} ({n} points), median of {RUNS} runs, ms", path.display());
+        println!("{:<44} {:>10} {:>10}", "", "1 thread", "2 threads");
+        let mut rows: Vec<(String, [f64; 2])> = Vec::new();
+        let mut put = |name: &str, t: usize, v: f64| match rows.iter_mut().find(|r| r.0 == name) {
+            Some(r) => r.1[t] = v,
+            None => {
+                let mut a = [f64::NAN; 2];
+                a[t] = v;
+                rows.push((name.to_string(), a));
+            }
+        };
+        for (t, threads) in [1usize, 2].into_iter().enumerate() {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let build = median_ms(|| drop(std::hint::black_box(Octree::build(&cloud.x, &cloud.y, &cloud.z, 32))));
+                let tree = Octree::build(&cloud.x, &cloud.y, &cloud.z, 32);
+                let knn = median_ms(|| drop(std::hint::black_box(tree.knn_graph(16))));
+                let graph = tree.knn_graph(16);
+                let normals = median_ms(|| drop(std::hint::black_box(surface(&cloud, &graph, 16, [0.0; 3]))));
+                let radius = median_ms(|| {
+                    let total: usize = (0..n)
+                        .into_par_iter()
+                        .map_init(Vec::new, |out, i| {
+                            tree.radius(pts[i], 0.5, out);
+                            out.len()
+                        })
+                        .sum();
+                    std::hint::black_box(total);
+                });
+                let kd_build = median_ms(|| {
+                    drop(std::hint::black_box(
+                        ImmutableKdTree::<f32, 3>::new_from_slice(&pts).unwrap(),
+                    ))
+                });
+                let kd = ImmutableKdTree::<f32, 3>::new_from_slice(&pts).unwrap();
+                let k16 = NonZero::new(16usize).unwrap();
+                let kd_knn = median_ms(|| {
+                    let mut idx = vec![0u32; n * 16];
+                    let mut d2 = vec![0f32; n * 16];
+                    idx.par_chunks_mut(16)
+                        .zip(d2.par_chunks_mut(16))
+                        .enumerate()
+                        .for_each(|(i, (ri, rd))| {
+                            for (j, r) in kd
+                                .query(&pts[i])
+                                .nearest_n::<SquaredEuclidean<f32>>(k16)
+                                .execute()
+                                .into_iter()
+                                .enumerate()
+                            {
+                                ri[j] = r.item;
+                                rd[j] = r.distance;
+                            }
+                        });
+                    std::hint::black_box((idx, d2));
+                });
+                let kd_radius = median_ms(|| {
+                    let total: usize = (0..n)
+                        .into_par_iter()
+                        .map(|i| kd.query(&pts[i]).within::<SquaredEuclidean<f32>>(0.25).execute().len())
+                        .sum();
+                    std::hint::black_box(total);
+                });
+                put("octree build", t, build);
+                put("kiddo build", t, kd_build);
+                put("16-NN graph, octree", t, knn);
+                put("16-NN graph, kiddo (peer)", t, kd_knn);
+                put("  ratio octree / kiddo (goal <= 0.6)", t, knn / kd_knn);
+                put("radius 0.5 m of every point, octree", t, radius);
+                put("radius 0.5 m of every point, kiddo", t, kd_radius);
+                put("normals + curvature from the graph", t, normals);
+            });
+        }
+        for (name, v) in rows {
+            println!("{:<44} {:>10.2} {:>10.2}", name, v[0], v[1]);
+        }
+    }
+}

@@ -1,0 +1,539 @@
+//! An octree for neighbour search with the three pruning rules of Behley et
+//! al. (ICRA 2015): skip octants the query ball does not overlap (rule 1);
+//! take every point of an octant the ball contains without distance tests
+//! (rule 2, radius search); stop when the ball lies inside the current octant
+//! (rule 3, k-NN).
+//!
+//! Points are reordered so each octant is a contiguous range; leaves hold up
+//! to `bucket` points, stored as columns so leaf scans vectorise. Ties are
+//! broken by the point's original index, so results equal a brute-force
+//! search exactly.
+
+// Axis loops index several 3-arrays at once; `for a in 0..3` is the clearest form.
+#![allow(clippy::needless_range_loop)]
+
+use rayon::prelude::*;
+
+use crate::frame::KnnGraph;
+
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    center: [f32; 3],
+    extent: f32,
+    start: u32,
+    end: u32,
+    /// First child in `nodes`; children are contiguous.
+    first_child: u32,
+    children: u8,
+    /// Which octant of its parent this node is (bit 0: x, 1: y, 2: z above the centre).
+    code: u8,
+    /// The parent octant (the root is its own parent).
+    parent: u32,
+}
+
+/// The octree over a cloud; see the module docs.
+#[derive(Debug, Clone)]
+pub struct Octree {
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    zs: Vec<f32>,
+    order: Vec<u32>,
+    nodes: Vec<Node>,
+    /// The leaf holding each tree position.
+    leaf_of: Vec<u32>,
+}
+
+/// Squared distance, computed the same way everywhere (and by the brute-force oracle).
+#[inline(always)]
+pub fn dist2(a: [f32; 3], b: [f32; 3]) -> f32 {
+    let (dx, dy, dz) = (a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+    dx * dx + dy * dy + dz * dz
+}
+
+/// How far the pruning tests reach for a ball of radius `r`: a little beyond it,
+/// so f32 rounding can never drop a point whose computed distance ties the
+/// bound. `scale` is the query's largest |coordinate| plus the root's extent.
+#[inline(always)]
+fn reach(r: f32, scale: f32) -> f32 {
+    r * (1.0 + 1e-5) + scale * 2e-6
+}
+
+/// A candidate as one sortable key: distance² bits above the original index.
+/// Non-negative floats order like their bits, so (distance², index) order is
+/// one integer compare.
+#[inline(always)]
+fn key(d2: f32, idx: u32) -> u64 {
+    (d2.to_bits() as u64) << 32 | idx as u64
+}
+
+/// The k best candidates so far, nearest first, ordered by (distance², index).
+#[derive(Debug, Clone)]
+pub struct KBest {
+    k: usize,
+    len: usize,
+    keys: Vec<u64>,
+    /// Tree positions of the candidates (for warm starts).
+    pos: Vec<u32>,
+    /// The pruning reach of the bound (∞ until full), kept so tests need no square root.
+    reach: f32,
+    /// The query's scale for [`reach`].
+    scale: f32,
+}
+
+impl KBest {
+    /// An empty set for `k` neighbours.
+    pub fn new(k: usize) -> Self {
+        Self {
+            k,
+            len: 0,
+            keys: vec![u64::MAX; k.max(1)],
+            pos: vec![0; k.max(1)],
+            reach: f32::INFINITY,
+            scale: 0.0,
+        }
+    }
+
+    fn reset(&mut self, k: usize) {
+        if self.keys.len() < k {
+            self.keys.resize(k, u64::MAX);
+            self.pos.resize(k, 0);
+        }
+        self.k = k;
+        self.len = 0;
+        self.reach = f32::INFINITY;
+    }
+
+    /// Start from candidates known to be distinct points (the previous query's
+    /// neighbours): sort them once instead of inserting one by one.
+    fn warm_start(&mut self, candidates: impl Iterator<Item = (u64, u32)>, k: usize) {
+        self.reset(k);
+        let mut pairs: [(u64, u32); 128] = [(u64::MAX, 0); 128];
+        let mut n = 0;
+        for c in candidates.take(k.min(128)) {
+            pairs[n] = c;
+            n += 1;
+        }
+        pairs[..n].sort_unstable_by_key(|p| p.0);
+        for (i, (key, pos)) in pairs[..n].iter().enumerate() {
+            self.keys[i] = *key;
+            self.pos[i] = *pos;
+        }
+        self.len = n;
+        if n == self.k {
+            self.reach = reach(self.worst_d2().sqrt(), self.scale);
+        }
+    }
+
+    /// The bound as a key (all ones until full).
+    #[inline(always)]
+    fn worst_key(&self) -> u64 {
+        if self.len == self.k {
+            self.keys[self.k - 1]
+        } else {
+            u64::MAX
+        }
+    }
+
+    /// The bound as a squared distance (∞ until full).
+    #[inline(always)]
+    fn worst_d2(&self) -> f32 {
+        if self.len == self.k {
+            f32::from_bits((self.keys[self.k - 1] >> 32) as u32)
+        } else {
+            f32::INFINITY
+        }
+    }
+
+    /// Insert a candidate that beats the bound; one already present (a
+    /// warm-start candidate met again) is ignored.
+    #[inline(always)]
+    fn insert(&mut self, key: u64, pos: u32) {
+        let mut at = self.len;
+        while at > 0 && self.keys[at - 1] > key {
+            at -= 1;
+        }
+        if at > 0 && self.keys[at - 1] == key {
+            return;
+        }
+        let last = if self.len < self.k {
+            self.len += 1;
+            self.len - 1
+        } else {
+            self.k - 1
+        };
+        // Shift right by one; when full, the old worst falls off the end.
+        let mut i = last;
+        while i > at {
+            self.keys[i] = self.keys[i - 1];
+            self.pos[i] = self.pos[i - 1];
+            i -= 1;
+        }
+        self.keys[at] = key;
+        self.pos[at] = pos;
+        if self.len == self.k {
+            self.reach = reach(self.worst_d2().sqrt(), self.scale);
+        }
+    }
+
+    /// Neighbour indices, nearest first.
+    pub fn indices(&self) -> impl Iterator<Item = u32> + '_ {
+        self.keys[..self.len].iter().map(|k| *k as u32)
+    }
+
+    /// Squared distances, nearest first.
+    pub fn sq_dists(&self) -> impl Iterator<Item = f32> + '_ {
+        self.keys[..self.len].iter().map(|k| f32::from_bits((k >> 32) as u32))
+    }
+}
+
+/// A raw pointer that may cross threads: each thread writes rows no other touches.
+#[derive(Clone, Copy)]
+struct Rows<T>(*mut T);
+unsafe impl<T> Send for Rows<T> {}
+unsafe impl<T> Sync for Rows<T> {}
+
+const MAX_DEPTH: u32 = 24;
+
+/// The tree while it is being built: points as rows, partitioned in place.
+struct Builder {
+    points: Vec<[f32; 3]>,
+    order: Vec<u32>,
+    nodes: Vec<Node>,
+}
+
+impl Builder {
+    fn split(&mut self, node: usize, bucket: usize, depth: u32, scratch: &mut (Vec<[f32; 3]>, Vec<u32>)) {
+        let Node {
+            center,
+            extent,
+            start,
+            end,
+            ..
+        } = self.nodes[node];
+        let (start, end) = (start as usize, end as usize);
+        if end - start <= bucket || depth >= MAX_DEPTH || extent < 1e-7 {
+            return;
+        }
+        let code_of = |p: &[f32; 3]| {
+            (p[0] > center[0]) as usize | ((p[1] > center[1]) as usize) << 1 | ((p[2] > center[2]) as usize) << 2
+        };
+        let mut counts = [0usize; 8];
+        for p in &self.points[start..end] {
+            counts[code_of(p)] += 1;
+        }
+        let mut offsets = [0usize; 8];
+        for c in 1..8 {
+            offsets[c] = offsets[c - 1] + counts[c - 1];
+        }
+        let mut fill = offsets;
+        for i in start..end {
+            let c = code_of(&self.points[i]);
+            scratch.0[start + fill[c]] = self.points[i];
+            scratch.1[start + fill[c]] = self.order[i];
+            fill[c] += 1;
+        }
+        self.points[start..end].copy_from_slice(&scratch.0[start..end]);
+        self.order[start..end].copy_from_slice(&scratch.1[start..end]);
+        let first = self.nodes.len();
+        let half = extent / 2.0;
+        for c in (0..8).filter(|&c| counts[c] > 0) {
+            let sign = |bit: usize| if c >> bit & 1 == 1 { half } else { -half };
+            self.nodes.push(Node {
+                center: [center[0] + sign(0), center[1] + sign(1), center[2] + sign(2)],
+                extent: half,
+                start: (start + offsets[c]) as u32,
+                end: (start + offsets[c] + counts[c]) as u32,
+                first_child: 0,
+                children: 0,
+                code: c as u8,
+                parent: node as u32,
+            });
+        }
+        let children = self.nodes.len() - first;
+        self.nodes[node].first_child = first as u32;
+        self.nodes[node].children = children as u8;
+        for child in first..first + children {
+            self.split(child, bucket, depth + 1, scratch);
+        }
+    }
+}
+
+impl Octree {
+    /// Build over columns `x`, `y`, `z` with leaves of at most `bucket` points.
+    pub fn build(x: &[f32], y: &[f32], z: &[f32], bucket: usize) -> Self {
+        let n = x.len();
+        let points: Vec<[f32; 3]> = (0..n).map(|i| [x[i], y[i], z[i]]).collect();
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for p in &points {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        if n == 0 {
+            (lo, hi) = ([0.0; 3], [0.0; 3]);
+        }
+        let center = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0];
+        let half = (0..3).map(|a| (hi[a] - lo[a]) / 2.0).fold(0.0f32, f32::max);
+        // A hair larger than the bounds so every point is strictly inside.
+        let extent = half * (1.0 + 1e-6) + 1e-6;
+        let mut b = Builder {
+            points,
+            order: (0..n as u32).collect(),
+            nodes: Vec::with_capacity(2 * n / bucket.max(1) + 1),
+        };
+        b.nodes.push(Node {
+            center,
+            extent,
+            start: 0,
+            end: n as u32,
+            first_child: 0,
+            children: 0,
+            code: 0,
+            parent: 0,
+        });
+        let mut scratch = (vec![[0.0f32; 3]; n], vec![0u32; n]);
+        b.split(0, bucket.max(1), 0, &mut scratch);
+        let mut leaf_of = vec![0u32; n];
+        for (i, node) in b.nodes.iter().enumerate().filter(|(_, nd)| nd.children == 0) {
+            leaf_of[node.start as usize..node.end as usize].fill(i as u32);
+        }
+        Octree {
+            xs: b.points.iter().map(|p| p[0]).collect(),
+            ys: b.points.iter().map(|p| p[1]).collect(),
+            zs: b.points.iter().map(|p| p[2]).collect(),
+            order: b.order,
+            nodes: b.nodes,
+            leaf_of,
+        }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    /// Whether the tree holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.order.is_empty()
+    }
+
+    /// Original indices in tree order (each octant is a contiguous range of it).
+    pub fn order(&self) -> &[u32] {
+        &self.order
+    }
+
+    /// Number of octants.
+    pub fn node_count(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// The scale of a query for [`reach`]: its largest |coordinate| plus the root's extent.
+    #[inline(always)]
+    fn scale_of(&self, q: [f32; 3]) -> f32 {
+        q[0].abs().max(q[1].abs()).max(q[2].abs())
+            + self.nodes.first().map_or(0.0, |r| {
+                r.extent + r.center[0].abs().max(r.center[1].abs()).max(r.center[2].abs())
+            })
+    }
+
+    #[inline(always)]
+    fn point(&self, i: usize) -> [f32; 3] {
+        [self.xs[i], self.ys[i], self.zs[i]]
+    }
+
+    /// Rule 1: the ball reaching `r` around `q` touches the octant.
+    #[inline(always)]
+    fn overlaps(q: [f32; 3], r: f32, n: &Node) -> bool {
+        if r == f32::INFINITY {
+            return true;
+        }
+        let mut d2 = 0.0;
+        for a in 0..3 {
+            let d = (q[a] - n.center[a]).abs() - n.extent;
+            if d > 0.0 {
+                d2 += d * d;
+            }
+        }
+        d2 <= r * r
+    }
+
+    /// Rule 3: the ball lies strictly inside the octant.
+    #[inline(always)]
+    fn inside(q: [f32; 3], r: f32, n: &Node) -> bool {
+        if r == f32::INFINITY {
+            return false;
+        }
+        (0..3).all(|a| (q[a] - n.center[a]).abs() + r < n.extent)
+    }
+
+    /// Rule 2: the ball of radius `r` contains the whole octant (`scale` as for [`reach`]).
+    #[inline(always)]
+    fn contains(q: [f32; 3], scale: f32, r: f32, n: &Node) -> bool {
+        let mut d2 = 0.0;
+        for a in 0..3 {
+            let d = (q[a] - n.center[a]).abs() + n.extent;
+            d2 += d * d;
+        }
+        let r = r - (reach(r, scale) - r);
+        r > 0.0 && d2 <= r * r
+    }
+
+    /// Scan the points of a leaf into `best`.
+    #[inline(always)]
+    fn scan_leaf(&self, n: &Node, q: [f32; 3], best: &mut KBest) {
+        let (s, e) = (n.start as usize, n.end as usize);
+        let (xs, ys, zs) = (&self.xs[s..e], &self.ys[s..e], &self.zs[s..e]);
+        let mut d2 = [0f32; 64];
+        for chunk in 0..xs.len().div_ceil(64) {
+            let (c0, c1) = (chunk * 64, ((chunk + 1) * 64).min(xs.len()));
+            // Distances first, in a loop the compiler vectorises; candidates after.
+            for i in c0..c1 {
+                let (dx, dy, dz) = (xs[i] - q[0], ys[i] - q[1], zs[i] - q[2]);
+                d2[i - c0] = dx * dx + dy * dy + dz * dz;
+            }
+            let mut bound = best.worst_d2();
+            for i in c0..c1 {
+                if d2[i - c0] <= bound {
+                    let k = key(d2[i - c0], self.order[s + i]);
+                    if k < best.worst_key() {
+                        best.insert(k, (s + i) as u32);
+                        bound = best.worst_d2();
+                    }
+                }
+            }
+        }
+    }
+
+    /// Top-down search of a subtree; true when the ball lies inside it (done).
+    fn knn_down(&self, node: usize, q: [f32; 3], best: &mut KBest) -> bool {
+        let n = &self.nodes[node];
+        if n.children == 0 {
+            self.scan_leaf(n, q, best);
+            return Self::inside(q, best.reach, n);
+        }
+        let code = (q[0] > n.center[0]) as u8 | ((q[1] > n.center[1]) as u8) << 1 | ((q[2] > n.center[2]) as u8) << 2;
+        let children = n.first_child as usize..n.first_child as usize + n.children as usize;
+        // The octant holding the query first: it shrinks the ball fastest.
+        if let Some(c) = children.clone().find(|&c| self.nodes[c].code == code) {
+            if self.knn_down(c, q, best) {
+                return true;
+            }
+        }
+        for c in children {
+            if self.nodes[c].code != code && Self::overlaps(q, best.reach, &self.nodes[c]) && self.knn_down(c, q, best)
+            {
+                return true;
+            }
+        }
+        Self::inside(q, best.reach, n)
+    }
+
+    /// Bottom-up search from `leaf` (the query's own): climb while the ball
+    /// leaves the current octant, searching the siblings it touches.
+    fn knn_up(&self, leaf: usize, q: [f32; 3], best: &mut KBest) {
+        self.scan_leaf(&self.nodes[leaf], q, best);
+        let mut child = leaf;
+        while child != 0 && !Self::inside(q, best.reach, &self.nodes[child]) {
+            let parent = self.nodes[child].parent as usize;
+            let p = &self.nodes[parent];
+            for c in p.first_child as usize..p.first_child as usize + p.children as usize {
+                if c != child && Self::overlaps(q, best.reach, &self.nodes[c]) {
+                    self.knn_down(c, q, best);
+                }
+            }
+            child = parent;
+        }
+    }
+
+    /// The `k` nearest neighbours of `q` (ties by index), into `best`.
+    pub fn knn(&self, q: [f32; 3], k: usize, best: &mut KBest) {
+        best.reset(k.min(self.len()));
+        best.scale = self.scale_of(q);
+        if best.k > 0 {
+            self.knn_down(0, q, best);
+        }
+    }
+
+    fn radius_node(&self, node: usize, q: [f32; 3], scale: f32, r: f32, out: &mut Vec<u32>) {
+        let n = &self.nodes[node];
+        if Self::contains(q, scale, r, n) {
+            out.extend_from_slice(&self.order[n.start as usize..n.end as usize]);
+        } else if n.children == 0 {
+            let r2 = r * r;
+            for i in n.start as usize..n.end as usize {
+                if dist2(self.point(i), q) <= r2 {
+                    out.push(self.order[i]);
+                }
+            }
+        } else {
+            for c in n.first_child as usize..n.first_child as usize + n.children as usize {
+                if Self::overlaps(q, reach(r, scale), &self.nodes[c]) {
+                    self.radius_node(c, q, scale, r, out);
+                }
+            }
+        }
+    }
+
+    /// Original indices of every point within `radius` of `q` (distance ≤ radius), in no order.
+    pub fn radius(&self, q: [f32; 3], radius: f32, out: &mut Vec<u32>) {
+        out.clear();
+        if !self.is_empty() {
+            self.radius_node(0, q, self.scale_of(q), radius, out);
+        }
+    }
+
+    /// The k-NN graph of the tree's own points, rows in original order. Queries
+    /// run in tree order on rayon, each starting from its own leaf (bottom-up,
+    /// with the pruning rules) and warm-started with its predecessor's
+    /// neighbours, which are near in space and give a tight ball at once.
+    pub fn knn_graph(&self, k: usize) -> KnnGraph {
+        let n = self.len();
+        let k = k.min(n);
+        let mut indices = vec![0u32; n * k];
+        let mut sq_dists = vec![0f32; n * k];
+        if k == 0 {
+            return KnnGraph { k, indices, sq_dists };
+        }
+        let (ip, dp) = (Rows(indices.as_mut_ptr()), Rows(sq_dists.as_mut_ptr()));
+        (0..n).into_par_iter().with_min_len(256).for_each_init(
+            || (KBest::new(k), Vec::with_capacity(k)),
+            |(best, warm): &mut (KBest, Vec<u32>), t| {
+                let (ip, dp) = (ip, dp);
+                let q = self.point(t);
+                best.scale = self.scale_of(q);
+                best.warm_start(
+                    warm.iter()
+                        .map(|&p| (key(dist2(self.point(p as usize), q), self.order[p as usize]), p)),
+                    k,
+                );
+                self.knn_up(self.leaf_of[t] as usize, q, best);
+                warm.clear();
+                warm.extend_from_slice(&best.pos[..best.len]);
+                let row = self.order[t] as usize * k;
+                // SAFETY: `order` is a permutation, so each row is written by exactly one query,
+                // and the buffers outlive the parallel loop.
+                unsafe {
+                    for (j, (i, d)) in best.indices().zip(best.sq_dists()).enumerate() {
+                        *ip.0.add(row + j) = i;
+                        *dp.0.add(row + j) = d;
+                    }
+                }
+            },
+        );
+        KnnGraph { k, indices, sq_dists }
+    }
+}
+
+/// The brute-force oracle: the `k` nearest of `points` to `q` by (distance², index).
+pub fn brute_knn(points: &[[f32; 3]], q: [f32; 3], k: usize) -> Vec<(f32, u32)> {
+    let mut all: Vec<(f32, u32)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (dist2(*p, q), i as u32))
+        .collect();
+    all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    all.truncate(k);
+    all
+}
