@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use lidarflow::cluster::{expand, ExpandConfig};
 use lidarflow::geometry::{surface, Octree};
 use lidarflow::io::kitti::read_velodyne;
 use rayon::prelude::*;
@@ -72,8 +73,8 @@ fn main() {
         for (t, threads) in [1usize, 2].into_iter().enumerate() {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
-                let build = median_ms(|| drop(std::hint::black_box(Octree::build(&cloud.x, &cloud.y, &cloud.z, 32))));
-                let tree = Octree::build(&cloud.x, &cloud.y, &cloud.z, 32);
+                let build = median_ms(|| drop(std::hint::black_box(Octree::build(&cloud.x, &cloud.y, &cloud.z, 64))));
+                let tree = Octree::build(&cloud.x, &cloud.y, &cloud.z, 64);
                 let knn = median_ms(|| drop(std::hint::black_box(tree.knn_graph(16))));
                 let graph = tree.knn_graph(16);
                 let normals = median_ms(|| drop(std::hint::black_box(surface(&cloud, &graph, 16, [0.0; 3]))));
@@ -129,6 +130,32 @@ fn main() {
                 put("radius 0.5 m of every point, octree", t, radius);
                 put("radius 0.5 m of every point, kiddo", t, kd_radius);
                 put("normals + curvature from the graph", t, normals);
+                let s = surface(&cloud, &graph, 16, [0.0; 3]);
+                let expansion = median_ms(|| {
+                    std::hint::black_box(expand(
+                        &graph,
+                        &s.normals,
+                        &s.curvature,
+                        Some(&s.flags),
+                        &[],
+                        ExpandConfig::OUTDOOR,
+                    ));
+                });
+                put("region expansion (outdoor, one thread)", t, expansion);
+                let front = median_ms(|| {
+                    let tree = Octree::build(&cloud.x, &cloud.y, &cloud.z, 64);
+                    let graph = tree.knn_graph(16);
+                    let s = surface(&cloud, &graph, 16, [0.0; 3]);
+                    std::hint::black_box(expand(
+                        &graph,
+                        &s.normals,
+                        &s.curvature,
+                        Some(&s.flags),
+                        &[],
+                        ExpandConfig::OUTDOOR,
+                    ));
+                });
+                put("tree + graph + normals + expansion (goal < 80)", t, front);
             });
         }
         for (name, v) in rows {

@@ -6,6 +6,8 @@
 //! - [`frame`]: the [`Frame`] that travels the pipeline and the shared [`ClassTable`];
 //! - [`io`]: MCAP files and the point-cloud, box and label messages in them;
 //! - [`geometry`]: octree, k-NN graph, normals and curvature;
+//! - [`cluster`]: region expansion, pseudo labels, cluster statistics;
+//! - [`eval`]: purity, pseudo-label quality, confusion and IoU;
 //! - [`runtime`]: threads, bounded channels, replicas, metrics, stopping;
 //! - [`pipeline`]: pipeline files (TOML), the operator registry, `--set` overrides;
 //! - [`sim`]: the simulated drive log (scene, ray casting, truth, weak labels);
@@ -15,7 +17,9 @@
 
 pub mod bench;
 pub mod cli;
+pub mod cluster;
 pub mod error;
+pub mod eval;
 pub mod frame;
 pub mod geometry;
 pub mod io;

@@ -111,6 +111,18 @@ enum ConvertCommand {
 
 #[derive(Debug, Subcommand)]
 enum BenchCommand {
+    /// Region-expansion quality (purity, pseudo-label coverage and precision) on simulated frames.
+    Expand {
+        /// Simulated frames.
+        #[arg(long, default_value_t = 20)]
+        frames: u64,
+        /// Weak labels per frame.
+        #[arg(long, default_value_t = 20)]
+        labels: usize,
+        /// Also sweep γ, σ and k (for tuning the outdoor profile).
+        #[arg(long)]
+        grid: bool,
+    },
     /// Simulator frames/s on 1 and 2 threads; the grid against testing every primitive.
     Sim {
         /// Frames per configuration.
@@ -252,6 +264,10 @@ fn execute(command: Command) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench { what } => match what {
+            BenchCommand::Expand { frames, labels, grid } => {
+                print!("{}", bench::expand::run(frames.max(1), labels, grid)?);
+                Ok(ExitCode::SUCCESS)
+            }
             BenchCommand::Sim { frames } => {
                 print!("{}", bench::sim::run(frames.max(1))?);
                 Ok(ExitCode::SUCCESS)

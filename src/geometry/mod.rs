@@ -23,7 +23,7 @@ pub struct GeometryConfig {
 
 impl Default for GeometryConfig {
     fn default() -> Self {
-        Self { k: 16, bucket: 32 }
+        Self { k: 16, bucket: 64 }
     }
 }
 
@@ -57,7 +57,7 @@ pub(crate) const SPEC: OpSpec = OpSpec {
     summary: "Octree k-NN graph of the frame (kept for every later stage), normals facing the sensor and curvature 3·λ0/Σλ by PCA of each point's neighbours.",
     params: &[
         ParamSpec { name: "k", kind: ParamKind::Int { min: 3, max: 128 }, default: Some("16"), doc: "neighbours per point, the point itself included" },
-        ParamSpec { name: "bucket", kind: ParamKind::Int { min: 1, max: 4096 }, default: Some("32"), doc: "points per octree leaf" },
+        ParamSpec { name: "bucket", kind: ParamKind::Int { min: 1, max: 4096 }, default: Some("64"), doc: "points per octree leaf (64 measured fastest for 16-NN on KITTI)" },
     ],
     replicable: true,
     build: |p, _| {

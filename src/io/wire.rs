@@ -37,6 +37,15 @@ pub trait WireRead<'a> {
     }
 }
 
+/// `n` bytes of `data` at `*pos`, advancing it; the error says what was being read.
+fn advance<'a>(data: &'a [u8], pos: &mut usize, n: usize, what: &str) -> Result<&'a [u8]> {
+    let end = pos.checked_add(n).filter(|&e| e <= data.len());
+    let end = end.ok_or_else(|| short(what, n, *pos, data.len()))?;
+    let out = &data[*pos..end];
+    *pos = end;
+    Ok(out)
+}
+
 fn short(what: &str, need: usize, pos: usize, len: usize) -> Error {
     Error::Decode(format!(
         "message ends early: {what} needs {need} bytes at offset {pos}, message is {len} bytes"
@@ -79,13 +88,9 @@ impl<'a> CdrReader<'a> {
 
     fn take<const N: usize>(&mut self, what: &str) -> Result<[u8; N]> {
         self.align(N);
-        let end = self.pos + N;
-        let bytes = self
-            .data
-            .get(self.pos..end)
-            .ok_or_else(|| short(what, N, self.pos, self.data.len()))?;
-        self.pos = end;
-        Ok(bytes.try_into().expect("slice of N bytes"))
+        Ok(advance(self.data, &mut self.pos, N, what)?
+            .try_into()
+            .expect("slice of N bytes"))
     }
 }
 
@@ -117,11 +122,7 @@ impl<'a> WireRead<'a> for CdrReader<'a> {
         std::str::from_utf8(text).map_err(|_| Error::Decode("string is not UTF-8".into()))
     }
     fn bytes(&mut self, n: usize) -> Result<&'a [u8]> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
-        let end = end.ok_or_else(|| short("a byte array", n, self.pos, self.data.len()))?;
-        let out = &self.data[self.pos..end];
-        self.pos = end;
-        Ok(out)
+        advance(self.data, &mut self.pos, n, "a byte array")
     }
     fn remaining(&self) -> usize {
         self.data.len().saturating_sub(self.pos)
@@ -141,13 +142,9 @@ impl<'a> Ros1Reader<'a> {
     }
 
     fn take<const N: usize>(&mut self, what: &str) -> Result<[u8; N]> {
-        let end = self.pos + N;
-        let bytes = self
-            .data
-            .get(self.pos..end)
-            .ok_or_else(|| short(what, N, self.pos, self.data.len()))?;
-        self.pos = end;
-        Ok(bytes.try_into().expect("slice of N bytes"))
+        Ok(advance(self.data, &mut self.pos, N, what)?
+            .try_into()
+            .expect("slice of N bytes"))
     }
 }
 
@@ -166,11 +163,7 @@ impl<'a> WireRead<'a> for Ros1Reader<'a> {
         std::str::from_utf8(self.bytes(n)?).map_err(|_| Error::Decode("string is not UTF-8".into()))
     }
     fn bytes(&mut self, n: usize) -> Result<&'a [u8]> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
-        let end = end.ok_or_else(|| short("a byte array", n, self.pos, self.data.len()))?;
-        let out = &self.data[self.pos..end];
-        self.pos = end;
-        Ok(out)
+        advance(self.data, &mut self.pos, n, "a byte array")
     }
     fn remaining(&self) -> usize {
         self.data.len().saturating_sub(self.pos)

@@ -18,6 +18,7 @@ pub static ALL: &[OpSpec] = &[
     crate::sim::SPEC,
     crate::io::OPS[2],
     crate::geometry::SPEC,
+    crate::cluster::SPEC,
     bench_source::SPEC,
     identity::SPEC,
     null_sink::SPEC,

@@ -1,0 +1,129 @@
+//! Evaluation against ground truth: cluster purity, pseudo-label coverage and
+//! precision, and the semantic confusion matrix with per-class IoU.
+
+/// Share of points whose cluster's majority truth value is their own.
+/// `cluster` ids are any u32 (0 included); `truth` any u32 labels.
+pub fn purity(cluster: &[u32], truth: &[u32]) -> f64 {
+    assert_eq!(cluster.len(), truth.len());
+    if cluster.is_empty() {
+        return 1.0;
+    }
+    let mut pairs: Vec<(u32, u32)> = cluster.iter().copied().zip(truth.iter().copied()).collect();
+    pairs.sort_unstable();
+    let mut majority_total = 0usize;
+    let mut i = 0;
+    while i < pairs.len() {
+        let c = pairs[i].0;
+        let mut best = 0;
+        while i < pairs.len() && pairs[i].0 == c {
+            let t = pairs[i].1;
+            let mut run = 0;
+            while i < pairs.len() && pairs[i] == (c, t) {
+                run += 1;
+                i += 1;
+            }
+            best = best.max(run);
+        }
+        majority_total += best;
+    }
+    majority_total as f64 / cluster.len() as f64
+}
+
+/// Coverage (share of points with a pseudo label, i.e. not 0) and precision
+/// (share of those whose pseudo label equals the truth).
+pub fn pseudo_label_quality(pseudo: &[u16], truth: &[u16]) -> (f64, f64) {
+    assert_eq!(pseudo.len(), truth.len());
+    let labelled = pseudo.iter().filter(|&&p| p != 0).count();
+    let correct = pseudo.iter().zip(truth).filter(|(&p, &t)| p != 0 && p == t).count();
+    let coverage = if pseudo.is_empty() {
+        0.0
+    } else {
+        labelled as f64 / pseudo.len() as f64
+    };
+    let precision = if labelled == 0 {
+        0.0
+    } else {
+        correct as f64 / labelled as f64
+    };
+    (coverage, precision)
+}
+
+/// A confusion matrix over `classes` ids: `counts[truth][predicted]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Confusion {
+    /// Counts, row = truth, column = prediction.
+    pub counts: Vec<Vec<u64>>,
+}
+
+impl Confusion {
+    /// An empty matrix for ids `0..classes`.
+    pub fn new(classes: usize) -> Self {
+        Self {
+            counts: vec![vec![0; classes]; classes],
+        }
+    }
+
+    /// Add a frame's predictions; points whose truth is `ignore` are skipped.
+    pub fn add(&mut self, truth: &[u16], predicted: &[u16], ignore: u16) {
+        for (&t, &p) in truth.iter().zip(predicted) {
+            if t != ignore && (t as usize) < self.counts.len() && (p as usize) < self.counts.len() {
+                self.counts[t as usize][p as usize] += 1;
+            }
+        }
+    }
+
+    /// IoU of class `c`: TP / (TP + FP + FN); `None` when the class never occurs.
+    pub fn iou(&self, c: usize) -> Option<f64> {
+        let tp = self.counts[c][c];
+        let fn_: u64 = self.counts[c].iter().sum::<u64>() - tp;
+        let fp: u64 = self.counts.iter().map(|row| row[c]).sum::<u64>() - tp;
+        let denom = tp + fp + fn_;
+        (denom > 0).then(|| tp as f64 / denom as f64)
+    }
+
+    /// Mean IoU over the classes that occur, skipping `ignore`.
+    pub fn miou(&self, ignore: usize) -> f64 {
+        let ious: Vec<f64> = (0..self.counts.len())
+            .filter(|&c| c != ignore)
+            .filter_map(|c| self.iou(c))
+            .collect();
+        if ious.is_empty() {
+            0.0
+        } else {
+            ious.iter().sum::<f64>() / ious.len() as f64
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn purity_by_hand() {
+        // Cluster 1: truth a a b → majority 2; cluster 2: c c → 2; cluster 3: d → 1. (2+2+1)/6.
+        let cluster = [1, 1, 1, 2, 2, 3];
+        let truth = [7, 7, 8, 9, 9, 4];
+        assert!((purity(&cluster, &truth) - 5.0 / 6.0).abs() < 1e-12);
+        assert_eq!(purity(&[5, 5], &[1, 1]), 1.0);
+    }
+
+    #[test]
+    fn coverage_and_precision_by_hand() {
+        let pseudo = [0, 1, 1, 2, 0];
+        let truth = [1, 1, 2, 2, 3];
+        let (c, p) = pseudo_label_quality(&pseudo, &truth);
+        assert!((c - 0.6).abs() < 1e-12 && (p - 2.0 / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn iou_by_hand() {
+        let mut m = Confusion::new(3);
+        // class 1: TP 2, FN 1 (predicted 2), FP 1 (truth 2 predicted 1) → 2/4.
+        m.add(&[1, 1, 1, 2, 2, 0], &[1, 1, 2, 1, 2, 1], 0);
+        assert_eq!(m.iou(1), Some(0.5));
+        // class 2: TP 1, FN 1, FP 1 → 1/3.
+        assert!((m.iou(2).unwrap() - 1.0 / 3.0).abs() < 1e-12);
+        assert!((m.miou(0) - (0.5 + 1.0 / 3.0) / 2.0).abs() < 1e-12);
+    }
+}
