@@ -41,6 +41,8 @@ fn kitti_frames_round_trip_through_replay() {
     let mut file = PipelineFile::load(&root().join("pipelines/replay.toml")).unwrap();
     file.set(&format!("source.path={}", input.display())).unwrap();
     file.set(&format!("sink.path={}", output.display())).unwrap();
+    file.set(&format!("rerun.save={}", dir.path().join("kitti.rrd").display()))
+        .unwrap();
     let report = file
         .build(&BuildContext::default())
         .unwrap()

@@ -17,6 +17,8 @@ fn replay(input: &Path, output: &Path, sets: &[&str]) -> lidarflow::RunReport {
     let mut file = PipelineFile::load(&root().join("pipelines/replay.toml")).unwrap();
     file.set(&format!("source.path={}", input.display())).unwrap();
     file.set(&format!("sink.path={}", output.display())).unwrap();
+    file.set(&format!("rerun.save={}", output.with_extension("rrd").display()))
+        .unwrap();
     for s in sets {
         file.set(s).unwrap();
     }
@@ -51,7 +53,7 @@ fn replayed_logs_are_read_back_by_the_python_readers() {
             ],
         );
         assert!(report.error.is_none(), "{name}: {:?}", report.error);
-        assert_eq!(report.outputs, vec![out.clone()]);
+        assert_eq!(report.outputs, vec![out.clone(), out.with_extension("rrd")]);
         // Our own reader sees a finished, indexed file.
         let summary = read_summary(&mut std::fs::File::open(&out).unwrap())
             .unwrap()

@@ -11,6 +11,8 @@ pub mod mcap_out;
 pub mod mcap_sink;
 pub mod mcap_source;
 pub mod packed;
+#[cfg(feature = "rerun")]
+pub mod rerun_sink;
 pub mod ros;
 pub mod scalar;
 pub mod wire;

@@ -9,17 +9,23 @@ pub use bench_source::{synthetic_cloud, BenchSource};
 pub use identity::Identity;
 pub use null_sink::NullSink;
 
+use std::sync::LazyLock;
+
 use crate::pipeline::OpSpec;
 
 /// Every registered operator, in the order `lidarflow ops` lists them.
-pub static ALL: &[OpSpec] = &[
-    crate::io::OPS[0],
-    crate::io::OPS[1],
-    crate::sim::SPEC,
-    crate::io::OPS[2],
-    crate::geometry::SPEC,
-    crate::cluster::SPEC,
-    bench_source::SPEC,
-    identity::SPEC,
-    null_sink::SPEC,
-];
+pub static ALL: LazyLock<Vec<OpSpec>> = LazyLock::new(|| {
+    let mut ops = vec![crate::io::OPS[0], crate::io::OPS[1]];
+    #[cfg(feature = "rerun")]
+    ops.push(crate::io::rerun_sink::SPEC);
+    ops.extend([
+        crate::sim::SPEC,
+        crate::io::OPS[2],
+        crate::geometry::SPEC,
+        crate::cluster::SPEC,
+        bench_source::SPEC,
+        identity::SPEC,
+        null_sink::SPEC,
+    ]);
+    ops
+});

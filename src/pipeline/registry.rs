@@ -284,7 +284,7 @@ impl Params {
 
 /// Every operator lidarflow knows, in the order `lidarflow ops` lists them.
 pub fn registry() -> &'static [OpSpec] {
-    crate::ops::ALL
+    &crate::ops::ALL
 }
 
 /// The operator called `name`.
