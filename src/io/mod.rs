@@ -16,6 +16,8 @@ pub mod rerun_sink;
 pub mod ros;
 pub mod scalar;
 pub mod wire;
+#[cfg(feature = "zenoh")]
+pub mod zenoh_io;
 
 use crate::pipeline::OpSpec;
 

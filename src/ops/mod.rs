@@ -18,6 +18,8 @@ pub static ALL: LazyLock<Vec<OpSpec>> = LazyLock::new(|| {
     let mut ops = vec![crate::io::OPS[0], crate::io::OPS[1]];
     #[cfg(feature = "rerun")]
     ops.push(crate::io::rerun_sink::SPEC);
+    #[cfg(feature = "zenoh")]
+    ops.extend([crate::io::zenoh_io::SOURCE_SPEC, crate::io::zenoh_io::SINK_SPEC]);
     ops.extend([
         crate::sim::SPEC,
         crate::io::OPS[2],

@@ -1,0 +1,85 @@
+//! Zenoh in and out against an independent peer: the `eclipse-zenoh` Python
+//! package publishes ROS 2 clouds on loopback and checks the labelled clouds
+//! lidarflow publishes back.
+#![cfg(feature = "zenoh")]
+
+mod common;
+
+use std::process::{Command, Stdio};
+
+use lidarflow::pipeline::{BuildContext, PipelineFile};
+use lidarflow::{RunOptions, StopHandle};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn zenoh_python_ready() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import zenoh, mcap_ros2"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must install eclipse-zenoh (tests/requirements.txt)"
+        );
+        eprintln!("SKIP: eclipse-zenoh is not installed (pip install -r tests/requirements.txt)");
+    }
+    ok
+}
+
+#[test]
+fn clouds_from_a_python_peer_come_back_labelled() {
+    if !zenoh_python_ready() {
+        return;
+    }
+    const FRAMES: u32 = 12;
+    let port = free_port();
+    let peer = Command::new("python3")
+        .arg(common::root().join("tests/python/zenoh_peer.py"))
+        .args([port.to_string(), FRAMES.to_string()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(700));
+    let endpoint = format!("[\"tcp/127.0.0.1:{port}\"]");
+    let text = format!(
+        "[[node]]\nid = \"source\"\nop = \"zenoh-source\"\nkey = \"lidarflow-test/points\"\nconnect = {endpoint}\nbuffer = 64\n\n\
+         [[node]]\nid = \"geometry\"\nop = \"geometry\"\ninputs = [\"source\"]\n\n\
+         [[node]]\nid = \"expand\"\nop = \"expand\"\ninputs = [\"geometry\"]\n\n\
+         [[node]]\nid = \"sink\"\nop = \"zenoh-sink\"\ninputs = [\"expand\"]\nconnect = {endpoint}\n"
+    );
+    let pipeline = PipelineFile::parse(&text, "live-test.toml")
+        .unwrap()
+        .build(&BuildContext::default())
+        .unwrap();
+    let stop = StopHandle::new();
+    let options = RunOptions {
+        stop: stop.clone(),
+        progress: false,
+    };
+    let runner = std::thread::spawn(move || pipeline.run(&options).unwrap());
+    let out = peer.wait_with_output().unwrap();
+    stop.stop();
+    let report = runner.join().unwrap();
+    let verdict = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "peer: {verdict} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(verdict.contains(&format!("\"received\": {FRAMES}")), "{verdict}");
+    assert!(report.error.is_none(), "{:?}", report.error);
+    assert_eq!(
+        report.node("source").unwrap().frames_out,
+        FRAMES as u64,
+        "every published cloud was decoded"
+    );
+    assert_eq!(report.node("sink").unwrap().frames_in, FRAMES as u64);
+}
