@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """An independent Zenoh peer (eclipse-zenoh) for lidarflow's live tests.
 
-    zenoh_peer.py PORT FRAMES
+    zenoh_peer.py PORT FRAMES [FIRST]
 
 Listens on tcp/127.0.0.1:PORT (scouting off), subscribes to lidarflow/labels,
-then publishes FRAMES ROS 2 PointCloud2 messages (CDR, as rmw_zenoh carries
-them) on lidarflow-test/points. Every labelled cloud that comes back must carry
+waits until lidarflow's subscriber is matched, then publishes FRAMES ROS 2
+PointCloud2 messages (CDR, as rmw_zenoh carries them), numbered from FIRST, on
+lidarflow-test/points. Every labelled cloud that comes back must carry
 the published points bit for bit with one label per point. Prints one JSON
 line; exits 1 on a mismatch or when not every frame came back within 30 s.
 """
@@ -37,7 +38,7 @@ def cloud(frame, n=200):
     return pts, msg
 
 
-def main(port, frames):
+def main(port, frames, first=0):
     encode = serialize_dynamic(NAME, ROS2_POINTCLOUD2)[NAME]
     decode = generate_dynamic(NAME, ROS2_POINTCLOUD2)[NAME]
     conf = zenoh.Config()
@@ -60,16 +61,20 @@ def main(port, frames):
                 if struct.unpack_from("<4f", data, i * msg.point_step) != p:
                     errors.append(f"frame {frame} point {i} differs")
                     break
-        got[frame] = True
+        if frame in sent:
+            got[frame] = True
         if len(got) == frames:
             done.set()
 
     with zenoh.open(conf) as session:
         session.declare_subscriber("lidarflow/labels", on_labels)
-        time.sleep(2.0)  # lidarflow connects and subscribes
         pub = session.declare_publisher("lidarflow-test/points", encoding=zenoh.Encoding.APPLICATION_CDR,
                                         congestion_control=zenoh.CongestionControl.BLOCK)
-        for f in range(frames):
+        deadline = time.time() + 20
+        while not pub.matching_status.matching and time.time() < deadline:
+            time.sleep(0.05)  # lidarflow connects (or reconnects) and subscribes
+        time.sleep(0.3)
+        for f in range(first, first + frames):
             pts, msg = cloud(f)
             sent[f] = [struct.unpack("<4f", struct.pack("<4f", *p)) for p in pts]
             pub.put(encode(msg))
@@ -81,4 +86,4 @@ def main(port, frames):
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]), int(sys.argv[2]))
+    main(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 0)
