@@ -5,6 +5,8 @@ pub mod expand;
 pub mod mcap;
 pub mod runtime;
 pub mod sim;
+#[cfg(feature = "zenoh")]
+pub mod zenoh;
 
 use std::time::Duration;
 

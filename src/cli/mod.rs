@@ -111,6 +111,15 @@ enum ConvertCommand {
 
 #[derive(Debug, Subcommand)]
 enum BenchCommand {
+    /// One Zenoh hop of a 125k-point cloud on loopback, encode and decode included.
+    #[cfg(feature = "zenoh")]
+    Zenoh {
+        /// A KITTI velodyne .bin sweep (default: a synthetic cloud of 125,635 points).
+        kitti: Option<PathBuf>,
+        /// Messages measured.
+        #[arg(long, default_value_t = 200)]
+        runs: usize,
+    },
     /// Region-expansion quality (purity, pseudo-label coverage and precision) on simulated frames.
     Expand {
         /// Simulated frames.
@@ -264,6 +273,16 @@ fn execute(command: Command) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench { what } => match what {
+            #[cfg(feature = "zenoh")]
+            BenchCommand::Zenoh { kitti, runs } => {
+                let cloud = match kitti {
+                    Some(p) => crate::io::kitti::read_velodyne(&p)?,
+                    None => crate::ops::synthetic_cloud(125_635, 7),
+                };
+                let frame = crate::Frame::new(0, 0, "velo_link", cloud);
+                print!("{}", bench::zenoh::run(frame, runs.max(1))?);
+                Ok(ExitCode::SUCCESS)
+            }
             BenchCommand::Expand { frames, labels, grid } => {
                 print!("{}", bench::expand::run(frames.max(1), labels, grid)?);
                 Ok(ExitCode::SUCCESS)

@@ -1,0 +1,137 @@
+//! One Zenoh hop for a 125k-point cloud between two sessions on loopback:
+//! encode (PointCloud2 CDR), put, receive, decode; against the same payload
+//! moved without encoding or decoding, in the same run.
+
+use std::time::{Duration, Instant};
+
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+use super::median;
+use crate::error::{Error, Result};
+use crate::frame::Frame;
+use crate::io::cloud::CloudFormat;
+use crate::io::mcap_sink::encode_labels;
+use crate::io::packed::LABELLED_POINT_STEP;
+
+fn session(listen: Option<u16>, connect: Option<u16>) -> Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: String| {
+        c.insert_json5(k, &v)
+            .map_err(|e| Error::msg(format!("zenoh config {k}: {e}")))
+    };
+    set(&mut c, "mode", "\"peer\"".into())?;
+    set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    if let Some(p) = listen {
+        set(&mut c, "listen/endpoints", format!("[\"tcp/127.0.0.1:{p}\"]"))?;
+    }
+    if let Some(p) = connect {
+        set(&mut c, "connect/endpoints", format!("[\"tcp/127.0.0.1:{p}\"]"))?;
+    }
+    zenoh::open(c)
+        .wait()
+        .map_err(|e| Error::msg(format!("zenoh open: {e}")))
+}
+
+/// p50 and p99 one-way latency (ms) of `runs` messages; `decode` runs on the receiver.
+fn hop(
+    pubs: &zenoh::Session,
+    subs: &zenoh::Session,
+    key: &str,
+    runs: usize,
+    make: &dyn Fn() -> zenoh::bytes::ZBytes,
+    decode: fn(&zenoh::bytes::ZBytes) -> usize,
+) -> Result<(f64, f64, usize)> {
+    let (tx, rx) = crossbeam_channel::unbounded::<(Instant, usize)>();
+    let _sub = subs
+        .declare_subscriber(key)
+        .callback(move |s| {
+            let n = decode(s.payload());
+            let _ = tx.send((Instant::now(), n));
+        })
+        .wait()
+        .map_err(|e| Error::msg(e.to_string()))?;
+    let publisher = pubs
+        .declare_publisher(key.to_string())
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| Error::msg(e.to_string()))?;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !publisher
+        .matching_status()
+        .wait()
+        .map(|m| m.matching())
+        .unwrap_or(false)
+    {
+        if Instant::now() > deadline {
+            return Err(Error::msg("the two loopback sessions never matched"));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut times = Vec::with_capacity(runs);
+    let mut points = 0;
+    for _ in 0..runs {
+        let t0 = Instant::now();
+        publisher.put(make()).wait().map_err(|e| Error::msg(e.to_string()))?;
+        let (t1, n) = rx
+            .recv_timeout(Duration::from_secs(5))
+            .map_err(|_| Error::msg("a message was lost"))?;
+        times.push(t1.duration_since(t0).as_secs_f64() * 1e3);
+        points = n;
+    }
+    let p99 = {
+        let mut t = times.clone();
+        t.sort_by(f64::total_cmp);
+        t[(t.len() * 99 / 100).min(t.len() - 1)]
+    };
+    Ok((median(times), p99, points))
+}
+
+/// Run the benchmark; returns the report text.
+pub fn run(frame: Frame, runs: usize) -> Result<String> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map_err(|e| Error::msg(e.to_string()))?
+        .port();
+    let a = session(Some(port), None)?;
+    let b = session(None, Some(port))?;
+    let n = frame.len();
+    let mut encoded = Vec::new();
+    encode_labels(&frame, true, &mut encoded);
+    let bytes = encoded.len();
+    // The peer: the same bytes, shared (no copy per message), not decoded.
+    let raw = zenoh::bytes::ZBytes::from(encoded.clone());
+    let (raw50, raw99, _) = hop(&a, &b, "lidarflow-bench/raw", runs, &|| raw.clone(), |d| d.len())?;
+    let (full50, full99, points) = hop(
+        &a,
+        &b,
+        "lidarflow-bench/cloud",
+        runs,
+        &|| {
+            let mut out = Vec::new();
+            encode_labels(&frame, true, &mut out);
+            out.into()
+        },
+        |d| {
+            CloudFormat::Ros2
+                .decode(&d.to_bytes(), &["semantic"])
+                .map_or(0, |m| m.cloud.points.len())
+        },
+    )?;
+    if points != n {
+        return Err(Error::msg(format!("decoded {points} points, sent {n}")));
+    }
+    Ok(format!(
+        "zenoh: one hop between two peer sessions over tcp/127.0.0.1, {runs} messages, labelled cloud of {n} points ({:.2} MB, {} B/point)\n\
+         {:<48} {:>8} {:>8}\n\
+         {:<48} {:>8.3} {:>8.3}\n\
+         {:<48} {:>8.3} {:>8.3}\n\
+         encode + decode add {:.3} ms; goal: one hop under 1 ms\n",
+        bytes as f64 / 1e6,
+        LABELLED_POINT_STEP,
+        "", "p50 ms", "p99 ms",
+        "payload only (peer: no encoding)", raw50, raw99,
+        "encode PointCloud2 + put + receive + decode", full50, full99,
+        full50 - raw50,
+    ))
+}
