@@ -355,6 +355,9 @@ fn finish_run(pipeline: crate::Pipeline, metrics: Option<PathBuf>, progress: boo
     }
     for out in &report.outputs {
         println!("wrote {}", out.display());
+        if out.extension().is_some_and(|e| e == "rrd") {
+            println!("  view it: rerun {}   (pip install rerun-sdk==0.36.3)", out.display());
+        }
     }
     if let Some(e) = report.error {
         return Err(e);
