@@ -221,7 +221,6 @@ pub struct ZenohSink {
     encoding: String,
     congestion: CongestionControl,
     classes: Arc<ClassTable>,
-    buffer: Vec<u8>,
 }
 
 impl ZenohSink {
@@ -238,13 +237,13 @@ impl ZenohSink {
             encoding: p.str("encoding").to_string(),
             congestion,
             classes,
-            buffer: Vec::new(),
         })
     }
 
-    fn put(&self, key: &str, data: &[u8], encoding: Encoding) -> Result<()> {
+    /// Publish `data`, handing the buffer to Zenoh (no copy).
+    fn put(&self, key: &str, data: Vec<u8>, encoding: Encoding) -> Result<()> {
         self.session
-            .put(key, data.to_vec())
+            .put(key, data)
             .encoding(encoding)
             .congestion_control(self.congestion)
             .wait()
@@ -259,20 +258,21 @@ impl Sink for ZenohSink {
             "foxglove" => false,
             _ => frame.ecosystem == Ecosystem::Ros2,
         };
-        encode_labels(frame, ros2, &mut self.buffer);
+        let mut labels = Vec::new();
+        encode_labels(frame, ros2, &mut labels);
         let enc = if ros2 {
             Encoding::APPLICATION_CDR
         } else {
             Encoding::APPLICATION_PROTOBUF
         };
-        self.put(&format!("{}labels", self.prefix), &self.buffer, enc.clone())?;
+        self.put(&format!("{}labels", self.prefix), labels, enc.clone())?;
         let boxes = if ros2 {
             ros::write_detection3d_array_cdr(frame.stamp_ns, &frame.frame_id, &frame.annotations.boxes, &self.classes)
         } else {
             foxglove::scene_update(frame.stamp_ns, &frame.frame_id, &frame.annotations.boxes, &self.classes)
                 .encode_to_vec()
         };
-        self.put(&format!("{}boxes", self.prefix), &boxes, enc)
+        self.put(&format!("{}boxes", self.prefix), boxes, enc)
     }
 
     fn finish(&mut self) -> Result<()> {
