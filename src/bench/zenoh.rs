@@ -13,24 +13,12 @@ use crate::frame::Frame;
 use crate::io::cloud::CloudFormat;
 use crate::io::mcap_sink::encode_labels;
 use crate::io::packed::LABELLED_POINT_STEP;
+use crate::io::zenoh_io::open_session;
 
+/// A peer session on loopback, listening on and/or connecting to `port`.
 fn session(listen: Option<u16>, connect: Option<u16>) -> Result<zenoh::Session> {
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v)
-            .map_err(|e| Error::msg(format!("zenoh config {k}: {e}")))
-    };
-    set(&mut c, "mode", "\"peer\"".into())?;
-    set(&mut c, "scouting/multicast/enabled", "false".into())?;
-    if let Some(p) = listen {
-        set(&mut c, "listen/endpoints", format!("[\"tcp/127.0.0.1:{p}\"]"))?;
-    }
-    if let Some(p) = connect {
-        set(&mut c, "connect/endpoints", format!("[\"tcp/127.0.0.1:{p}\"]"))?;
-    }
-    zenoh::open(c)
-        .wait()
-        .map_err(|e| Error::msg(format!("zenoh open: {e}")))
+    let endpoint = |p: Option<u16>| p.map(|p| format!("tcp/127.0.0.1:{p}")).into_iter().collect::<Vec<_>>();
+    open_session("peer", &endpoint(connect), &endpoint(listen), false)
 }
 
 /// p50 and p99 one-way latency (ms) of `runs` messages; `decode` runs on the receiver.

@@ -11,10 +11,10 @@ use std::sync::Arc;
 
 use super::drive_log::DriveLogWriter;
 use crate::error::{Error, Result};
-use crate::frame::{Box3, ClassTable, Ecosystem, Frame, GroundTruth, PointCloud, WeakLabel};
+use crate::frame::{Box3, ClassTable, Ecosystem, Frame, GroundTruth, PointCloud};
 use crate::runtime::Sink;
 use crate::sim::rng::Rng;
-use crate::sim::LabelCount;
+use crate::sim::{sample_weak_labels, LabelCount};
 
 /// Stamps of frames without timestamps: 10 Hz from the KITTI raw recordings' first day (2011-09-26).
 const KITTI_EPOCH_NS: u64 = 1_317_000_000_000_000_000;
@@ -371,19 +371,7 @@ pub fn convert(dir: &Path, out: &Path, labels: LabelCount, seed: u64) -> Result<
                 if label.exists() {
                     let (semantic, instance) = read_semantic_labels(&label, n, &classes)?;
                     let count = labels.of(n);
-                    let mut rng = Rng::new(seed, k as u64);
-                    let labelled: Vec<u32> = (0..n as u32).filter(|&i| semantic[i as usize] != 0).collect();
-                    let mut picked = std::collections::BTreeSet::new();
-                    while picked.len() < count.min(labelled.len()) {
-                        picked.insert(labelled[rng.below(labelled.len())]);
-                    }
-                    frame.weak_labels = picked
-                        .into_iter()
-                        .map(|point| WeakLabel {
-                            point,
-                            class: semantic[point as usize],
-                        })
-                        .collect();
+                    frame.weak_labels = sample_weak_labels(&semantic, count, &mut Rng::new(seed, k as u64));
                     truth.semantic = Some(semantic);
                     truth.instance = Some(instance);
                     has_truth = true;

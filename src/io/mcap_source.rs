@@ -241,6 +241,13 @@ impl McapSource {
         format.decode(&m.data, labels).map_err(|e| self.message_error(m, e))
     }
 
+    /// The boxes of a foxglove.SceneUpdate message.
+    fn scene_boxes(&self, m: &Message<'_>) -> Result<Vec<crate::frame::Box3>> {
+        let update = <foxglove::SceneUpdate as prost::Message>::decode(&m.data[..])
+            .map_err(|e| self.message_error(m, Error::Decode(format!("invalid foxglove.SceneUpdate: {e}"))))?;
+        Ok(foxglove::boxes_from_scene_update(&update))
+    }
+
     /// Attach a truth or output message to the frame it belongs to.
     fn attach(&self, frame: &mut Frame, role: ChannelRole, m: &Message<'_>) -> Result<()> {
         let aligned = |decoded: &CloudMessage| -> Result<()> {
@@ -336,15 +343,10 @@ impl McapSource {
                 }
             }
             ChannelRole::TruthIgnore => {
-                let update = <foxglove::SceneUpdate as prost::Message>::decode(&m.data[..])
-                    .map_err(|e| self.message_error(m, Error::Decode(format!("invalid foxglove.SceneUpdate: {e}"))))?;
-                frame.truth.get_or_insert_with(GroundTruth::default).ignore =
-                    foxglove::boxes_from_scene_update(&update);
+                frame.truth.get_or_insert_with(GroundTruth::default).ignore = self.scene_boxes(m)?;
             }
             ChannelRole::TruthBoxes | ChannelRole::OwnBoxes => {
-                let update = <foxglove::SceneUpdate as prost::Message>::decode(&m.data[..])
-                    .map_err(|e| self.message_error(m, Error::Decode(format!("invalid foxglove.SceneUpdate: {e}"))))?;
-                let boxes = foxglove::boxes_from_scene_update(&update);
+                let boxes = self.scene_boxes(m)?;
                 if role == ChannelRole::TruthBoxes {
                     frame.truth.get_or_insert_with(GroundTruth::default).boxes = boxes;
                 } else {

@@ -51,33 +51,38 @@ const SESSION_PARAMS: [ParamSpec; 4] = [
     },
 ];
 
-/// A Zenoh session from the common parameters.
-fn open_session(p: &Params) -> Result<zenoh::Session> {
+/// Open a Zenoh session: `mode` peer or client, endpoints to connect to and
+/// listen on, multicast scouting on or off.
+pub fn open_session(mode: &str, connect: &[String], listen: &[String], scouting: bool) -> Result<zenoh::Session> {
     let mut config = zenoh::Config::default();
-    let set = |config: &mut zenoh::Config, key: &str, value: String| {
+    let mut set = |key: &str, value: String| {
         config
             .insert_json5(key, &value)
             .map_err(|e| Error::msg(format!("zenoh config {key} = {value}: {e}")))
     };
-    set(&mut config, "mode", format!("\"{}\"", p.str("mode")))?;
+    set("mode", format!("\"{mode}\""))?;
     set(
-        &mut config,
         "connect/endpoints",
-        serde_json::to_string(&p.str_list("connect")).expect("strings serialise"),
+        serde_json::to_string(connect).expect("strings serialise"),
     )?;
     set(
-        &mut config,
         "listen/endpoints",
-        serde_json::to_string(&p.str_list("listen")).expect("strings serialise"),
+        serde_json::to_string(listen).expect("strings serialise"),
     )?;
-    set(
-        &mut config,
-        "scouting/multicast/enabled",
-        p.bool("scouting").to_string(),
-    )?;
+    set("scouting/multicast/enabled", scouting.to_string())?;
     zenoh::open(config)
         .wait()
         .map_err(|e| Error::msg(format!("cannot open the Zenoh session: {e}")))
+}
+
+/// A Zenoh session from the operators' common parameters.
+fn session_from(p: &Params) -> Result<zenoh::Session> {
+    open_session(
+        p.str("mode"),
+        &p.str_list("connect"),
+        &p.str_list("listen"),
+        p.bool("scouting"),
+    )
 }
 
 pub(crate) const SOURCE_SPEC: OpSpec = OpSpec {
@@ -116,7 +121,7 @@ pub struct ZenohSource {
 impl ZenohSource {
     /// Subscribe as the parameters say.
     pub fn open(p: &Params) -> Result<Self> {
-        let session = open_session(p)?;
+        let session = session_from(p)?;
         let (tx, rx): (Sender<Received>, Receiver<Received>) = crossbeam_channel::bounded(p.int("buffer") as usize);
         let evict = rx.clone();
         let dropped = Arc::new(AtomicU64::new(0));
@@ -232,7 +237,7 @@ impl ZenohSink {
             CongestionControl::Block
         };
         Ok(Self {
-            session: open_session(p)?,
+            session: session_from(p)?,
             prefix: p.str("prefix").to_string(),
             encoding: p.str("encoding").to_string(),
             congestion,

@@ -295,7 +295,7 @@ impl Simulator {
             })
             .collect();
 
-        let weak_labels = weak_labels(&semantic, c.labels.of(n), seed);
+        let weak_labels = sample_weak_labels(&semantic, c.labels.of(n), &mut Rng::new(seed, 7));
         let stamp = SIM_EPOCH_NS + (k as f64 * 1e9 / c.rate_hz as f64) as u64;
         let mut frame = Frame::new(k, stamp, "velo_link", points);
         frame.topic = "/sim/velo/pointcloud".into();
@@ -315,12 +315,12 @@ impl Simulator {
     }
 }
 
-/// Pick `count` distinct labelled points at random; each keeps its true class.
-fn weak_labels(semantic: &[u16], count: usize, seed: u64) -> Vec<WeakLabel> {
+/// Pick `count` distinct labelled points (class ≠ 0) at random with `rng`;
+/// each keeps its true class. Shared by the simulator and the KITTI converter.
+pub fn sample_weak_labels(semantic: &[u16], count: usize, rng: &mut Rng) -> Vec<WeakLabel> {
     let candidates: Vec<u32> = (0..semantic.len() as u32)
         .filter(|&i| semantic[i as usize] != 0)
         .collect();
-    let mut rng = Rng::new(seed, 7);
     let mut picked = std::collections::BTreeSet::new();
     let count = count.min(candidates.len());
     while picked.len() < count {
