@@ -8,6 +8,7 @@
 //! - [`geometry`]: octree, k-NN graph, normals and curvature;
 //! - [`cluster`]: region expansion, pseudo labels, cluster statistics;
 //! - [`eval`]: purity, pseudo-label quality, confusion and IoU;
+//! - [`dist`]: edges between processes (work queue, workers, collector) over Zenoh;
 //! - [`runtime`]: threads, bounded channels, replicas, metrics, stopping;
 //! - [`pipeline`]: pipeline files (TOML), the operator registry, `--set` overrides;
 //! - [`sim`]: the simulated drive log (scene, ray casting, truth, weak labels);
@@ -18,6 +19,7 @@
 pub mod bench;
 pub mod cli;
 pub mod cluster;
+pub mod dist;
 pub mod error;
 pub mod eval;
 pub mod frame;

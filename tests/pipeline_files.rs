@@ -191,13 +191,19 @@ fn a_set_pipeline_runs_with_its_overrides() {
 
 #[test]
 fn shipped_pipelines_resolve() {
-    for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines")).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "toml") {
-            let file = PipelineFile::load(&path).unwrap();
-            file.resolve().unwrap_or_else(|e| panic!("{e}"));
+    let mut checked = 0;
+    for folder in ["pipelines", "pipelines/distributed"] {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(folder);
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let file = PipelineFile::load(&path).unwrap();
+                file.resolve().unwrap_or_else(|e| panic!("{e}"));
+                checked += 1;
+            }
         }
     }
+    assert!(checked >= 7, "the shipped pipelines were found ({checked})");
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! Benchmarks run by `lidarflow bench`: each measures lidarflow against a peer
 //! in the same run and reports the ratio.
 
+#[cfg(feature = "zenoh")]
+pub mod distributed;
 pub mod expand;
 pub mod mcap;
 pub mod runtime;

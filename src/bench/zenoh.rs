@@ -1,6 +1,7 @@
 //! One Zenoh hop for a 125k-point cloud between two sessions on loopback:
 //! encode (PointCloud2 CDR), put, receive, decode; against the same payload
-//! moved without encoding or decoding, in the same run.
+//! moved without encoding or decoding, in the same run; and the processed
+//! frame as it crosses an edge between processes (`lidarflow.EdgeFrame`).
 
 use std::time::{Duration, Instant};
 
@@ -8,6 +9,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
 use super::median;
+use crate::dist::codec::{self, EncodeOptions};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::io::cloud::CloudFormat;
@@ -109,17 +111,35 @@ pub fn run(frame: Frame, runs: usize) -> Result<String> {
     if points != n {
         return Err(Error::msg(format!("decoded {points} points, sent {n}")));
     }
+    // What crosses an edge between processes: the whole processed frame.
+    let mut processed = frame.clone();
+    crate::geometry::annotate(&mut processed, crate::geometry::GeometryConfig::default());
+    crate::cluster::annotate(&mut processed, crate::cluster::ExpandConfig::OUTDOOR)?;
+    let edge_bytes = codec::encode(&processed, 0, EncodeOptions::default()).len();
+    let (edge50, edge99, edge_points) = hop(
+        &a,
+        &b,
+        "lidarflow-bench/edge",
+        runs,
+        &|| codec::encode(&processed, 0, EncodeOptions::default()).into(),
+        |d| codec::decode(&d.to_bytes()).map_or(0, |f| f.len()),
+    )?;
+    if edge_points != n {
+        return Err(Error::msg(format!("decoded {edge_points} edge-frame points, sent {n}")));
+    }
     Ok(format!(
         "zenoh: one hop between two peer sessions over tcp/127.0.0.1, {runs} messages, labelled cloud of {n} points ({:.2} MB, {} B/point)\n\
          {:<48} {:>8} {:>8}\n\
          {:<48} {:>8.3} {:>8.3}\n\
          {:<48} {:>8.3} {:>8.3}\n\
-         encode + decode add {:.3} ms; goal: one hop under 1 ms\n",
+         {:<48} {:>8.3} {:>8.3}\n\
+         encode + decode add {:.3} ms to the labelled cloud; goal: one hop under 1 ms\n",
         bytes as f64 / 1e6,
         LABELLED_POINT_STEP,
         "", "p50 ms", "p99 ms",
         "payload only (peer: no encoding)", raw50, raw99,
         "encode PointCloud2 + put + receive + decode", full50, full99,
+        format!("edge frame, processed ({:.2} MB): encode..decode", edge_bytes as f64 / 1e6), edge50, edge99,
         full50 - raw50,
     ))
 }

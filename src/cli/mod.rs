@@ -120,6 +120,20 @@ enum BenchCommand {
         #[arg(long, default_value_t = 200)]
         runs: usize,
     },
+    /// Frames/s of the distributed pipeline (1 source, N workers, 1 collector as
+    /// processes on loopback) against the same stages in one process.
+    #[cfg(feature = "zenoh")]
+    Distributed {
+        /// Frames of the simulated drive.
+        #[arg(long, default_value_t = 40)]
+        frames: u64,
+        /// Worker counts to measure.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        workers: Vec<usize>,
+        /// Simulated sensor preset.
+        #[arg(long, default_value = "hdl64", value_parser = ["hdl64", "vlp32", "os128"])]
+        sensor: String,
+    },
     /// Region-expansion quality (purity, pseudo-label coverage and precision) on simulated frames.
     Expand {
         /// Simulated frames.
@@ -281,6 +295,20 @@ fn execute(command: Command) -> Result<ExitCode> {
                 };
                 let frame = crate::Frame::new(0, 0, "velo_link", cloud);
                 print!("{}", bench::zenoh::run(frame, runs.max(1))?);
+                Ok(ExitCode::SUCCESS)
+            }
+            #[cfg(feature = "zenoh")]
+            BenchCommand::Distributed {
+                frames,
+                workers,
+                sensor,
+            } => {
+                let b = bench::distributed::DistributedBench {
+                    frames: frames.max(1),
+                    workers,
+                    sensor,
+                };
+                print!("{}", bench::distributed::run(&b)?);
                 Ok(ExitCode::SUCCESS)
             }
             BenchCommand::Expand { frames, labels, grid } => {

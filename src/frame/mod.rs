@@ -262,6 +262,9 @@ pub enum Ecosystem {
 pub struct Frame {
     /// Position in the source's stream, from 0; sinks see frames in this order.
     pub seq: u64,
+    /// Position in the stream of the process edge the frame last crossed
+    /// (`dist`), when it came through one; the collector orders by it.
+    pub edge_ticket: Option<u64>,
     /// Sensor stamp, nanoseconds since the Unix epoch.
     pub stamp_ns: u64,
     /// Log (receive) time, nanoseconds; outputs are logged at the same time.

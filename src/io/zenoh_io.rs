@@ -19,6 +19,7 @@ use zenoh::Wait;
 use super::cloud::CloudFormat;
 use super::mcap_sink::encode_labels;
 use super::{foxglove, ros};
+use crate::dist;
 use crate::error::{Error, Result};
 use crate::frame::{ClassTable, Ecosystem, Frame};
 use crate::pipeline::{OpSpec, ParamKind, ParamSpec, Params};
@@ -88,9 +89,12 @@ fn session_from(p: &Params) -> Result<zenoh::Session> {
 pub(crate) const SOURCE_SPEC: OpSpec = OpSpec {
     name: "zenoh-source",
     role: Role::Source,
-    summary: "Subscribes to a key expression and decodes each sample as a point cloud (ROS 2 CDR PointCloud2 or foxglove.PointCloud protobuf). A full queue drops the oldest sample; drops are counted.",
+    summary: "Subscribes to a key expression and decodes each sample as a point cloud (ROS 2 CDR PointCloud2 or foxglove.PointCloud protobuf). A full queue drops the oldest sample; drops are counted. With `edge` set, the receiving end of an edge between processes: a worker taking frames from a job's work queue, or the collector of its results.",
     params: &[
-        ParamSpec { name: "key", kind: ParamKind::Str, default: None, doc: "key expression, e.g. 0/velodyne_points/** (rmw_zenoh) or velodyne_points (zenoh-bridge-ros2dds)" },
+        ParamSpec { name: "key", kind: ParamKind::Str, default: Some("\"\""), doc: "key expression, e.g. 0/velodyne_points/** (rmw_zenoh) or velodyne_points (zenoh-bridge-ros2dds); required unless `edge` is set" },
+        EDGE_PARAMS[0],
+        EDGE_PARAMS[1],
+        ParamSpec { name: "redo_after", kind: ParamKind::Float { min: 0.1, max: f64::INFINITY }, default: Some("30.0"), doc: "edge = results: seconds without progress before an awaited frame is asked for again" },
         ParamSpec { name: "encoding", kind: ParamKind::Choice(&["auto", "ros2", "foxglove"]), default: Some("\"auto\""), doc: "payload format; auto = by the sample's encoding" },
         ParamSpec { name: "buffer", kind: ParamKind::Int { min: 1, max: 1024 }, default: Some("4"), doc: "samples held before the oldest is dropped" },
         SESSION_PARAMS[0],
@@ -99,8 +103,37 @@ pub(crate) const SOURCE_SPEC: OpSpec = OpSpec {
         SESSION_PARAMS[3],
     ],
     replicable: false,
-    build: |p, _| Ok(NodeBody::Source(Box::new(ZenohSource::open(p)?))),
+    build: |p, _| {
+        let keys = dist::Keys::new(p.str("job"));
+        Ok(NodeBody::Source(match p.str("edge") {
+            "work" => Box::new(dist::WorkSource::open(session_from(p)?, keys)?),
+            "results" => {
+                let options = dist::CollectorOptions {
+                    redo_after: Duration::from_secs_f64(p.float("redo_after")),
+                    max_attempts: 5,
+                };
+                Box::new(dist::Collector::open(session_from(p)?, keys, options)?)
+            }
+            _ => Box::new(ZenohSource::open(p)?),
+        }))
+    },
 };
+
+/// Parameters shared by both ends of an edge between processes.
+const EDGE_PARAMS: [ParamSpec; 2] = [
+    ParamSpec {
+        name: "edge",
+        kind: ParamKind::Choice(&["none", "work", "results"]),
+        default: Some("\"none\""),
+        doc: "an edge between processes: work = the job's work queue (sink: serve frames; source: take them as a worker), results = processed frames (sink: a worker's output; source: the collector)",
+    },
+    ParamSpec {
+        name: "job",
+        kind: ParamKind::Str,
+        default: Some("\"lidarflow/job\""),
+        doc: "root key of the edge's keys (edge = work | results)",
+    },
+];
 
 struct Received {
     key: String,
@@ -127,6 +160,9 @@ impl ZenohSource {
         let dropped = Arc::new(AtomicU64::new(0));
         let counter = dropped.clone();
         let key = p.str("key").to_string();
+        if key.is_empty() {
+            return Err(Error::msg("zenoh-source: `key` is required (or set `edge`)"));
+        }
         let subscriber = session
             .declare_subscriber(&key)
             .callback(move |sample| {
@@ -205,9 +241,14 @@ impl Source for ZenohSource {
 pub(crate) const SINK_SPEC: OpSpec = OpSpec {
     name: "zenoh-sink",
     role: Role::Sink,
-    summary: "Publishes labelled clouds and boxes under a key prefix ({prefix}labels, {prefix}boxes) in the MCAP sink's encodings.",
+    summary: "Publishes labelled clouds and boxes under a key prefix ({prefix}labels, {prefix}boxes) in the MCAP sink's encodings. With `edge` set, the sending end of an edge between processes: the work queue of a job, or a worker's results.",
     params: &[
         ParamSpec { name: "prefix", kind: ParamKind::Str, default: Some("\"lidarflow/\""), doc: "key prefix of the outputs" },
+        EDGE_PARAMS[0],
+        EDGE_PARAMS[1],
+        ParamSpec { name: "window", kind: ParamKind::Int { min: 1, max: 4096 }, default: Some("16"), doc: "edge = work: frames held until the collector confirms them (the source waits beyond)" },
+        ParamSpec { name: "drain_timeout", kind: ParamKind::Float { min: 0.0, max: f64::INFINITY }, default: Some("600.0"), doc: "edge = work: seconds the end of the run waits for the collector to confirm every frame" },
+        ParamSpec { name: "knn", kind: ParamKind::Bool, default: Some("false"), doc: "edge = work | results: carry the k-NN graph (else a later stage recomputes it)" },
         ParamSpec { name: "encoding", kind: ParamKind::Choice(&["auto", "foxglove", "ros2"]), default: Some("\"auto\""), doc: "auto = ROS 2 CDR for ROS 2 input, Foxglove protobuf otherwise" },
         ParamSpec { name: "congestion", kind: ParamKind::Choice(&["block", "drop"]), default: Some("\"block\""), doc: "block: reliable delivery of large clouds (drop loses them silently under load)" },
         SESSION_PARAMS[0],
@@ -216,7 +257,22 @@ pub(crate) const SINK_SPEC: OpSpec = OpSpec {
         SESSION_PARAMS[3],
     ],
     replicable: false,
-    build: |p, ctx| Ok(NodeBody::Sink(Box::new(ZenohSink::open(p, ctx.classes.clone())?))),
+    build: |p, ctx| {
+        let keys = dist::Keys::new(p.str("job"));
+        let encode = dist::codec::EncodeOptions { knn: p.bool("knn") };
+        Ok(NodeBody::Sink(match p.str("edge") {
+            "work" => {
+                let options = dist::WorkQueueOptions {
+                    window: p.int("window") as usize,
+                    drain_timeout: Duration::from_secs_f64(p.float("drain_timeout")),
+                    encode,
+                };
+                Box::new(dist::WorkQueue::open(session_from(p)?, keys, options)?)
+            }
+            "results" => Box::new(dist::ResultPublisher::open(session_from(p)?, keys, encode)?),
+            _ => Box::new(ZenohSink::open(p, ctx.classes.clone())?),
+        }))
+    },
 };
 
 /// Publishes labels and boxes.

@@ -1,0 +1,788 @@
+//! The whole [`Frame`] as one protobuf message (`lidarflow.EdgeFrame`,
+//! `data_schema/lidarflow/edge_frame.proto`), for the edges between processes.
+//!
+//! Per-point columns travel as little-endian byte strings rather than
+//! `repeated` fields: one length-checked copy per column instead of a varint
+//! per value. Everything a stage may have added travels, except the k-NN graph
+//! unless asked for: it is the largest annotation (8 bytes × k per point) and
+//! any stage that needs it after a process edge recomputes it faster than it
+//! crosses the wire.
+
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+
+use prost::Message as _;
+
+use crate::error::{Error, Result};
+use crate::frame::{
+    Annotations, Box3, ClusterStats, Ecosystem, Frame, GroundTruth, InputLayout, KnnGraph, PointCloud, Pose, WeakLabel,
+};
+
+/// One frame crossing a process edge, with its place in the edge's stream.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct EdgeFrame {
+    /// Position in the dispatcher's stream, from 0, without gaps (the collector's order).
+    #[prost(uint64, tag = "1")]
+    pub ticket: u64,
+    /// The frame's own sequence number.
+    #[prost(uint64, tag = "2")]
+    pub seq: u64,
+    /// Sensor stamp, ns.
+    #[prost(uint64, tag = "3")]
+    pub stamp_ns: u64,
+    /// Log time, ns.
+    #[prost(uint64, tag = "4")]
+    pub log_time_ns: u64,
+    /// Coordinate frame of the points.
+    #[prost(string, tag = "5")]
+    pub frame_id: String,
+    /// Topic or key of the input.
+    #[prost(string, tag = "6")]
+    pub topic: String,
+    /// 0 Foxglove, 1 ROS 2, 2 ROS 1.
+    #[prost(uint32, tag = "7")]
+    pub ecosystem: u32,
+    /// The working cloud.
+    #[prost(message, optional, tag = "8")]
+    pub points: Option<Points>,
+    /// Map back to the input message's points.
+    #[prost(message, optional, tag = "9")]
+    pub layout: Option<Layout>,
+    /// The weak labels.
+    #[prost(message, repeated, tag = "10")]
+    pub weak_labels: Vec<Label>,
+    /// Ground truth, when known.
+    #[prost(message, optional, tag = "11")]
+    pub truth: Option<Truth>,
+    /// Ego pose, when known.
+    #[prost(message, optional, tag = "12")]
+    pub ego_pose: Option<PoseMsg>,
+    /// What the stages computed.
+    #[prost(message, optional, tag = "13")]
+    pub annotations: Option<AnnotationsMsg>,
+    /// Recorded messages carried to the sinks.
+    #[prost(message, repeated, tag = "14")]
+    pub passthrough: Vec<Recorded>,
+}
+
+/// Point columns (f32 LE, ring u16 LE, rgba u32 LE).
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct Points {
+    /// X, f32 LE.
+    #[prost(bytes = "vec", tag = "1")]
+    pub x: Vec<u8>,
+    /// Y, f32 LE.
+    #[prost(bytes = "vec", tag = "2")]
+    pub y: Vec<u8>,
+    /// Z, f32 LE.
+    #[prost(bytes = "vec", tag = "3")]
+    pub z: Vec<u8>,
+    /// Intensity, f32 LE.
+    #[prost(bytes = "vec", tag = "4")]
+    pub intensity: Vec<u8>,
+    /// Ring, u16 LE.
+    #[prost(bytes = "vec", optional, tag = "5")]
+    pub ring: Option<Vec<u8>>,
+    /// Time offset, f32 LE.
+    #[prost(bytes = "vec", optional, tag = "6")]
+    pub time: Option<Vec<u8>>,
+    /// Colour 0xRRGGBBAA, u32 LE.
+    #[prost(bytes = "vec", optional, tag = "7")]
+    pub rgba: Option<Vec<u8>>,
+}
+
+/// [`InputLayout`] on the wire.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct Layout {
+    /// Points of the input message.
+    #[prost(uint32, tag = "1")]
+    pub input_points: u32,
+    /// Input index of each working point, u32 LE; absent = identity.
+    #[prost(bytes = "vec", optional, tag = "2")]
+    pub kept: Option<Vec<u8>>,
+    /// Dropped points' x, y, z, intensity, f32 LE.
+    #[prost(bytes = "vec", tag = "3")]
+    pub dropped: Vec<u8>,
+}
+
+/// A weak label.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct Label {
+    /// Working point index.
+    #[prost(uint32, tag = "1")]
+    pub point: u32,
+    /// Class id.
+    #[prost(uint32, tag = "2")]
+    pub class: u32,
+}
+
+/// An oriented box.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct BoxMsg {
+    /// Centre x, y, z.
+    #[prost(float, repeated, tag = "1")]
+    pub center: Vec<f32>,
+    /// Full extents.
+    #[prost(float, repeated, tag = "2")]
+    pub size: Vec<f32>,
+    /// Yaw about +z.
+    #[prost(float, tag = "3")]
+    pub yaw: f32,
+    /// Class id.
+    #[prost(uint32, tag = "4")]
+    pub class: u32,
+    /// Confidence.
+    #[prost(float, tag = "5")]
+    pub score: f32,
+    /// Instance id.
+    #[prost(uint32, tag = "6")]
+    pub instance: u32,
+}
+
+/// [`GroundTruth`] on the wire.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct Truth {
+    /// Semantic class per point, u16 LE.
+    #[prost(bytes = "vec", optional, tag = "1")]
+    pub semantic: Option<Vec<u8>>,
+    /// Instance per point, u32 LE.
+    #[prost(bytes = "vec", optional, tag = "2")]
+    pub instance: Option<Vec<u8>>,
+    /// Object boxes.
+    #[prost(message, repeated, tag = "3")]
+    pub boxes: Vec<BoxMsg>,
+    /// Ignore regions.
+    #[prost(message, repeated, tag = "4")]
+    pub ignore: Vec<BoxMsg>,
+}
+
+/// [`Pose`] on the wire.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct PoseMsg {
+    /// Translation.
+    #[prost(double, repeated, tag = "1")]
+    pub translation: Vec<f64>,
+    /// Rotation quaternion x, y, z, w.
+    #[prost(double, repeated, tag = "2")]
+    pub rotation: Vec<f64>,
+}
+
+/// [`KnnGraph`] on the wire.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct Knn {
+    /// Neighbours per point.
+    #[prost(uint32, tag = "1")]
+    pub k: u32,
+    /// Indices, u32 LE.
+    #[prost(bytes = "vec", tag = "2")]
+    pub indices: Vec<u8>,
+    /// Squared distances, f32 LE.
+    #[prost(bytes = "vec", tag = "3")]
+    pub sq_dists: Vec<u8>,
+}
+
+/// [`ClusterStats`] on the wire.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct ClusterMsg {
+    /// Points.
+    #[prost(uint32, tag = "1")]
+    pub size: u32,
+    /// Mean position.
+    #[prost(float, repeated, tag = "2")]
+    pub centroid: Vec<f32>,
+    /// AABB minimum.
+    #[prost(float, repeated, tag = "3")]
+    pub min: Vec<f32>,
+    /// AABB maximum.
+    #[prost(float, repeated, tag = "4")]
+    pub max: Vec<f32>,
+    /// PCA standard deviations.
+    #[prost(float, repeated, tag = "5")]
+    pub principal_sd: Vec<f32>,
+    /// Mean intensity.
+    #[prost(float, tag = "6")]
+    pub mean_intensity: f32,
+    /// Mean normal.
+    #[prost(float, repeated, tag = "7")]
+    pub mean_normal: Vec<f32>,
+    /// Weak-label class.
+    #[prost(uint32, tag = "8")]
+    pub label: u32,
+}
+
+/// [`Annotations`] on the wire; per-point columns as LE bytes.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct AnnotationsMsg {
+    /// Neighbour graph (only when the edge carries it).
+    #[prost(message, optional, tag = "1")]
+    pub knn: Option<Knn>,
+    /// Normals, 3 × f32 LE per point.
+    #[prost(bytes = "vec", optional, tag = "2")]
+    pub normals: Option<Vec<u8>>,
+    /// Curvature, f32 LE.
+    #[prost(bytes = "vec", optional, tag = "3")]
+    pub curvature: Option<Vec<u8>>,
+    /// Surface flags, u8.
+    #[prost(bytes = "vec", optional, tag = "4")]
+    pub surface_flags: Option<Vec<u8>>,
+    /// Cluster id, u32 LE.
+    #[prost(bytes = "vec", optional, tag = "5")]
+    pub cluster: Option<Vec<u8>>,
+    /// Cluster statistics.
+    #[prost(message, repeated, tag = "6")]
+    pub clusters: Vec<ClusterMsg>,
+    /// Pseudo labels, u16 LE.
+    #[prost(bytes = "vec", optional, tag = "7")]
+    pub pseudo_labels: Option<Vec<u8>>,
+    /// Segment id, u32 LE.
+    #[prost(bytes = "vec", optional, tag = "8")]
+    pub segment: Option<Vec<u8>>,
+    /// Semantic class, u16 LE.
+    #[prost(bytes = "vec", optional, tag = "9")]
+    pub semantic: Option<Vec<u8>>,
+    /// Semantic score, f32 LE.
+    #[prost(bytes = "vec", optional, tag = "10")]
+    pub semantic_score: Option<Vec<u8>>,
+    /// Instance id, u32 LE.
+    #[prost(bytes = "vec", optional, tag = "11")]
+    pub instance: Option<Vec<u8>>,
+    /// Predicted boxes.
+    #[prost(message, repeated, tag = "12")]
+    pub boxes: Vec<BoxMsg>,
+}
+
+/// A recorded MCAP message with its channel and schema.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct Recorded {
+    /// Channel id in the input log.
+    #[prost(uint32, tag = "1")]
+    pub channel_id: u32,
+    /// Channel topic.
+    #[prost(string, tag = "2")]
+    pub topic: String,
+    /// Channel message encoding.
+    #[prost(string, tag = "3")]
+    pub message_encoding: String,
+    /// Channel metadata.
+    #[prost(btree_map = "string, string", tag = "4")]
+    pub metadata: BTreeMap<String, String>,
+    /// Schema id (0 = no schema).
+    #[prost(uint32, tag = "5")]
+    pub schema_id: u32,
+    /// Schema name.
+    #[prost(string, tag = "6")]
+    pub schema_name: String,
+    /// Schema encoding.
+    #[prost(string, tag = "7")]
+    pub schema_encoding: String,
+    /// Schema data.
+    #[prost(bytes = "vec", tag = "8")]
+    pub schema_data: Vec<u8>,
+    /// Message sequence.
+    #[prost(uint32, tag = "9")]
+    pub sequence: u32,
+    /// Log time, ns.
+    #[prost(uint64, tag = "10")]
+    pub log_time: u64,
+    /// Publish time, ns.
+    #[prost(uint64, tag = "11")]
+    pub publish_time: u64,
+    /// Message data.
+    #[prost(bytes = "vec", tag = "12")]
+    pub data: Vec<u8>,
+}
+
+/// A fixed-size value stored little-endian in a byte column.
+trait LeValue: Copy {
+    const SIZE: usize;
+    fn put(self, out: &mut Vec<u8>);
+    fn get(bytes: &[u8]) -> Self;
+}
+
+macro_rules! le_value {
+    ($($t:ty),*) => {$(
+        impl LeValue for $t {
+            const SIZE: usize = std::mem::size_of::<$t>();
+            fn put(self, out: &mut Vec<u8>) {
+                out.extend_from_slice(&self.to_le_bytes());
+            }
+            fn get(bytes: &[u8]) -> Self {
+                <$t>::from_le_bytes(bytes.try_into().expect("chunk of SIZE bytes"))
+            }
+        }
+    )*};
+}
+le_value!(u8, u16, u32, f32);
+
+fn column_bytes<T: LeValue>(values: &[T]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(values.len() * T::SIZE);
+    for v in values {
+        v.put(&mut out);
+    }
+    out
+}
+
+fn flat_bytes<const N: usize>(values: &[[f32; N]]) -> Vec<u8> {
+    column_bytes(values.as_flattened())
+}
+
+/// Decode a column of `expected` values (any count when `None`), naming the field on error.
+fn column<T: LeValue>(field: &str, bytes: &[u8], expected: Option<usize>) -> Result<Vec<T>> {
+    if bytes.len() % T::SIZE != 0 || expected.is_some_and(|n| bytes.len() != n * T::SIZE) {
+        return Err(Error::Decode(format!(
+            "edge frame: field '{field}' holds {} bytes, expected {} values of {} bytes",
+            bytes.len(),
+            expected.map_or("whole".to_string(), |n| n.to_string()),
+            T::SIZE
+        )));
+    }
+    Ok(bytes.chunks_exact(T::SIZE).map(T::get).collect())
+}
+
+fn flat<const N: usize>(field: &str, bytes: &[u8], points: usize) -> Result<Vec<[f32; N]>> {
+    let values: Vec<f32> = column(field, bytes, Some(points * N))?;
+    Ok(values
+        .chunks_exact(N)
+        .map(|c| c.try_into().expect("chunk of N"))
+        .collect())
+}
+
+fn fixed<const N: usize, T: Copy + Default>(field: &str, values: &[T]) -> Result<[T; N]> {
+    values.try_into().map_err(|_| {
+        Error::Decode(format!(
+            "edge frame: field '{field}' has {} values, expected {N}",
+            values.len()
+        ))
+    })
+}
+
+fn box_msg(b: &Box3) -> BoxMsg {
+    BoxMsg {
+        center: b.center.to_vec(),
+        size: b.size.to_vec(),
+        yaw: b.yaw,
+        class: b.class as u32,
+        score: b.score,
+        instance: b.instance,
+    }
+}
+
+fn box3(m: &BoxMsg) -> Result<Box3> {
+    Ok(Box3 {
+        center: fixed("box.center", &m.center)?,
+        size: fixed("box.size", &m.size)?,
+        yaw: m.yaw,
+        class: m.class as u16,
+        score: m.score,
+        instance: m.instance,
+    })
+}
+
+fn boxes(ms: &[BoxMsg]) -> Result<Vec<Box3>> {
+    ms.iter().map(box3).collect()
+}
+
+/// What an edge carries besides the frame's own data.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EncodeOptions {
+    /// Carry the k-NN graph (off by default: recomputing is cheaper than sending).
+    pub knn: bool,
+}
+
+/// Encode `frame` as the edge message with `ticket`.
+pub fn encode(frame: &Frame, ticket: u64, options: EncodeOptions) -> Vec<u8> {
+    let p = &frame.points;
+    let a = &frame.annotations;
+    let msg = EdgeFrame {
+        ticket,
+        seq: frame.seq,
+        stamp_ns: frame.stamp_ns,
+        log_time_ns: frame.log_time_ns,
+        frame_id: frame.frame_id.clone(),
+        topic: frame.topic.clone(),
+        ecosystem: match frame.ecosystem {
+            Ecosystem::Foxglove => 0,
+            Ecosystem::Ros2 => 1,
+            Ecosystem::Ros1 => 2,
+        },
+        points: Some(Points {
+            x: column_bytes(&p.x),
+            y: column_bytes(&p.y),
+            z: column_bytes(&p.z),
+            intensity: column_bytes(&p.intensity),
+            ring: p.ring.as_deref().map(column_bytes),
+            time: p.time.as_deref().map(column_bytes),
+            rgba: p.rgba.as_deref().map(column_bytes),
+        }),
+        layout: Some(Layout {
+            input_points: frame.layout.input_points as u32,
+            kept: frame.layout.kept.as_deref().map(column_bytes),
+            dropped: flat_bytes(&frame.layout.dropped),
+        }),
+        weak_labels: frame
+            .weak_labels
+            .iter()
+            .map(|l| Label {
+                point: l.point,
+                class: l.class as u32,
+            })
+            .collect(),
+        truth: frame.truth.as_ref().map(|t| Truth {
+            semantic: t.semantic.as_deref().map(column_bytes),
+            instance: t.instance.as_deref().map(column_bytes),
+            boxes: t.boxes.iter().map(box_msg).collect(),
+            ignore: t.ignore.iter().map(box_msg).collect(),
+        }),
+        ego_pose: frame.ego_pose.map(|pose| PoseMsg {
+            translation: pose.translation.to_vec(),
+            rotation: pose.rotation.to_vec(),
+        }),
+        annotations: Some(AnnotationsMsg {
+            knn: a.knn.as_ref().filter(|_| options.knn).map(|g| Knn {
+                k: g.k as u32,
+                indices: column_bytes(&g.indices),
+                sq_dists: column_bytes(&g.sq_dists),
+            }),
+            normals: a.normals.as_deref().map(flat_bytes),
+            curvature: a.curvature.as_deref().map(column_bytes),
+            surface_flags: a.surface_flags.clone(),
+            cluster: a.cluster.as_deref().map(column_bytes),
+            clusters: a
+                .clusters
+                .iter()
+                .map(|c| ClusterMsg {
+                    size: c.size,
+                    centroid: c.centroid.to_vec(),
+                    min: c.min.to_vec(),
+                    max: c.max.to_vec(),
+                    principal_sd: c.principal_sd.to_vec(),
+                    mean_intensity: c.mean_intensity,
+                    mean_normal: c.mean_normal.to_vec(),
+                    label: c.label as u32,
+                })
+                .collect(),
+            pseudo_labels: a.pseudo_labels.as_deref().map(column_bytes),
+            segment: a.segment.as_deref().map(column_bytes),
+            semantic: a.semantic.as_deref().map(column_bytes),
+            semantic_score: a.semantic_score.as_deref().map(column_bytes),
+            instance: a.instance.as_deref().map(column_bytes),
+            boxes: a.boxes.iter().map(box_msg).collect(),
+        }),
+        passthrough: frame
+            .passthrough
+            .iter()
+            .map(|m| {
+                let schema = m.channel.schema.as_deref();
+                Recorded {
+                    channel_id: m.channel.id as u32,
+                    topic: m.channel.topic.clone(),
+                    message_encoding: m.channel.message_encoding.clone(),
+                    metadata: m.channel.metadata.clone(),
+                    schema_id: schema.map_or(0, |s| s.id as u32),
+                    schema_name: schema.map_or(String::new(), |s| s.name.clone()),
+                    schema_encoding: schema.map_or(String::new(), |s| s.encoding.clone()),
+                    schema_data: schema.map_or(Vec::new(), |s| s.data.to_vec()),
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                    data: m.data.to_vec(),
+                }
+            })
+            .collect(),
+    };
+    msg.encode_to_vec()
+}
+
+/// Decode an edge message, every column checked against the point count; the
+/// frame's [`Frame::edge_ticket`] holds the message's ticket.
+pub fn decode(bytes: &[u8]) -> Result<Frame> {
+    let msg = EdgeFrame::decode(bytes).map_err(|e| Error::Decode(format!("edge frame: {e}")))?;
+    let p = msg.points.unwrap_or_default();
+    let x: Vec<f32> = column("points.x", &p.x, None)?;
+    let n = Some(x.len());
+    let points = PointCloud {
+        x,
+        y: column("points.y", &p.y, n)?,
+        z: column("points.z", &p.z, n)?,
+        intensity: column("points.intensity", &p.intensity, n)?,
+        ring: p.ring.map(|b| column("points.ring", &b, n)).transpose()?,
+        time: p.time.map(|b| column("points.time", &b, n)).transpose()?,
+        rgba: p.rgba.map(|b| column("points.rgba", &b, n)).transpose()?,
+    };
+    let count = points.len();
+    let layout = match msg.layout {
+        None => InputLayout::identity(count),
+        Some(l) => InputLayout {
+            input_points: l.input_points as usize,
+            kept: l.kept.map(|b| column("layout.kept", &b, n)).transpose()?,
+            dropped: {
+                let values: Vec<f32> = column("layout.dropped", &l.dropped, None)?;
+                values
+                    .chunks(4)
+                    .map(|c| fixed("layout.dropped", c))
+                    .collect::<Result<_>>()?
+            },
+        },
+    };
+    if let Some(bad) = msg.weak_labels.iter().find(|l| l.point as usize >= count) {
+        return Err(Error::Decode(format!(
+            "edge frame: weak label on point {} of a {count}-point cloud",
+            bad.point
+        )));
+    }
+    let truth = msg
+        .truth
+        .map(|t| -> Result<GroundTruth> {
+            Ok(GroundTruth {
+                semantic: t.semantic.map(|b| column("truth.semantic", &b, n)).transpose()?,
+                instance: t.instance.map(|b| column("truth.instance", &b, n)).transpose()?,
+                boxes: boxes(&t.boxes)?,
+                ignore: boxes(&t.ignore)?,
+            })
+        })
+        .transpose()?;
+    let ego_pose = msg
+        .ego_pose
+        .map(|pose| -> Result<Pose> {
+            Ok(Pose {
+                translation: fixed("ego_pose.translation", &pose.translation)?,
+                rotation: fixed("ego_pose.rotation", &pose.rotation)?,
+            })
+        })
+        .transpose()?;
+    let annotations = match msg.annotations {
+        None => Annotations::default(),
+        Some(a) => Annotations {
+            knn: a
+                .knn
+                .map(|g| -> Result<KnnGraph> {
+                    let entries = Some(count * g.k as usize);
+                    Ok(KnnGraph {
+                        k: g.k as usize,
+                        indices: column("knn.indices", &g.indices, entries)?,
+                        sq_dists: column("knn.sq_dists", &g.sq_dists, entries)?,
+                    })
+                })
+                .transpose()?,
+            normals: a.normals.map(|b| flat("normals", &b, count)).transpose()?,
+            curvature: a.curvature.map(|b| column("curvature", &b, n)).transpose()?,
+            surface_flags: a.surface_flags.map(|b| column("surface_flags", &b, n)).transpose()?,
+            cluster: a.cluster.map(|b| column("cluster", &b, n)).transpose()?,
+            clusters: a
+                .clusters
+                .iter()
+                .map(|c| -> Result<ClusterStats> {
+                    Ok(ClusterStats {
+                        size: c.size,
+                        centroid: fixed("clusters.centroid", &c.centroid)?,
+                        min: fixed("clusters.min", &c.min)?,
+                        max: fixed("clusters.max", &c.max)?,
+                        principal_sd: fixed("clusters.principal_sd", &c.principal_sd)?,
+                        mean_intensity: c.mean_intensity,
+                        mean_normal: fixed("clusters.mean_normal", &c.mean_normal)?,
+                        label: c.label as u16,
+                    })
+                })
+                .collect::<Result<_>>()?,
+            pseudo_labels: a.pseudo_labels.map(|b| column("pseudo_labels", &b, n)).transpose()?,
+            segment: a.segment.map(|b| column("segment", &b, n)).transpose()?,
+            semantic: a.semantic.map(|b| column("semantic", &b, n)).transpose()?,
+            semantic_score: a.semantic_score.map(|b| column("semantic_score", &b, n)).transpose()?,
+            instance: a.instance.map(|b| column("instance", &b, n)).transpose()?,
+            boxes: boxes(&a.boxes)?,
+        },
+    };
+    Ok(Frame {
+        seq: msg.seq,
+        edge_ticket: Some(msg.ticket),
+        stamp_ns: msg.stamp_ns,
+        log_time_ns: msg.log_time_ns,
+        frame_id: msg.frame_id,
+        topic: msg.topic,
+        ecosystem: match msg.ecosystem {
+            1 => Ecosystem::Ros2,
+            2 => Ecosystem::Ros1,
+            _ => Ecosystem::Foxglove,
+        },
+        points,
+        layout,
+        weak_labels: msg
+            .weak_labels
+            .iter()
+            .map(|l| WeakLabel {
+                point: l.point,
+                class: l.class as u16,
+            })
+            .collect(),
+        truth,
+        ego_pose,
+        annotations,
+        passthrough: recorded_messages(msg.passthrough),
+    })
+}
+
+/// Rebuild recorded messages, sharing one channel value per input channel.
+fn recorded_messages(recorded: Vec<Recorded>) -> Vec<mcap::Message<'static>> {
+    let mut channels: HashMap<(u32, String), Arc<mcap::Channel<'static>>> = HashMap::new();
+    recorded
+        .into_iter()
+        .map(|r| {
+            let channel = channels
+                .entry((r.channel_id, r.topic.clone()))
+                .or_insert_with(|| {
+                    Arc::new(mcap::Channel {
+                        id: r.channel_id as u16,
+                        topic: r.topic,
+                        schema: (r.schema_id != 0).then(|| {
+                            Arc::new(mcap::Schema {
+                                id: r.schema_id as u16,
+                                name: r.schema_name,
+                                encoding: r.schema_encoding,
+                                data: Cow::Owned(r.schema_data),
+                            })
+                        }),
+                        message_encoding: r.message_encoding,
+                        metadata: r.metadata,
+                    })
+                })
+                .clone();
+            mcap::Message {
+                channel,
+                sequence: r.sequence,
+                log_time: r.log_time,
+                publish_time: r.publish_time,
+                data: Cow::Owned(r.data),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn full_frame() -> Frame {
+        let mut points = PointCloud::default();
+        for i in 0..5 {
+            points.push(i as f32, -(i as f32) * 0.5, 1.25, 0.1 * i as f32);
+        }
+        points.ring = Some(vec![0, 1, 2, 3, 65535]);
+        points.time = Some(vec![0.0, 1e-3, 2e-3, 3e-3, f32::MAX]);
+        points.rgba = Some(vec![0xff0000ff, 1, 2, 3, u32::MAX]);
+        let b = Box3 {
+            center: [1.0, 2.0, 3.0],
+            size: [4.0, 2.0, 1.5],
+            yaw: 0.25,
+            class: 1,
+            score: 0.5,
+            instance: 7,
+        };
+        let schema = Arc::new(mcap::Schema {
+            id: 3,
+            name: "sensor_msgs/msg/Imu".into(),
+            encoding: "ros2msg".into(),
+            data: Cow::Owned(b"float64 x".to_vec()),
+        });
+        let channel = Arc::new(mcap::Channel {
+            id: 9,
+            topic: "/imu".into(),
+            schema: Some(schema),
+            message_encoding: "cdr".into(),
+            metadata: BTreeMap::from([("k".to_string(), "v".to_string())]),
+        });
+        Frame {
+            seq: 41,
+            edge_ticket: None,
+            stamp_ns: 1_700_000_000_123_456_789,
+            log_time_ns: 1_700_000_000_200_000_000,
+            frame_id: "velo_link".into(),
+            topic: "/points".into(),
+            ecosystem: Ecosystem::Ros1,
+            layout: InputLayout {
+                input_points: 7,
+                kept: Some(vec![0, 1, 3, 4, 6]),
+                dropped: vec![[f32::NAN, 0.0, 0.0, 1.0], [f32::INFINITY, 1.0, 2.0, 3.0]],
+            },
+            points,
+            weak_labels: vec![WeakLabel { point: 4, class: 13 }],
+            truth: Some(GroundTruth {
+                semantic: Some(vec![1, 2, 3, 4, 5]),
+                instance: Some(vec![0, 0, 9, 9, 1]),
+                boxes: vec![b],
+                ignore: vec![Box3 { class: 0, ..b }],
+            }),
+            ego_pose: Some(Pose {
+                translation: [1.0, -2.0, 0.5],
+                rotation: [0.0, 0.0, 0.6, 0.8],
+            }),
+            annotations: Annotations {
+                knn: Some(KnnGraph {
+                    k: 2,
+                    indices: (0..10).collect(),
+                    sq_dists: (0..10).map(|v| v as f32).collect(),
+                }),
+                normals: Some(vec![[0.0, 0.0, 1.0]; 5]),
+                curvature: Some(vec![0.0, 0.1, 0.2, 0.3, 1.0]),
+                surface_flags: Some(vec![0, 1, 2, 0, 4]),
+                cluster: Some(vec![1, 1, 2, 2, 3]),
+                clusters: vec![ClusterStats {
+                    size: 2,
+                    centroid: [0.5, 0.0, 1.25],
+                    label: 13,
+                    ..ClusterStats::default()
+                }],
+                pseudo_labels: Some(vec![0, 0, 13, 13, 0]),
+                segment: Some(vec![1, 1, 1, 2, 2]),
+                semantic: Some(vec![9, 9, 13, 13, 0]),
+                semantic_score: Some(vec![0.9; 5]),
+                instance: Some(vec![0, 0, 1, 1, 0]),
+                boxes: vec![b],
+            },
+            passthrough: vec![mcap::Message {
+                channel,
+                sequence: 5,
+                log_time: 10,
+                publish_time: 11,
+                data: Cow::Owned(vec![1, 2, 3]),
+            }],
+        }
+    }
+
+    /// Bit-level comparison, so NaN payloads count as equal.
+    fn same(a: &Frame, b: &Frame) -> bool {
+        format!("{a:?}") == format!("{b:?}")
+    }
+
+    #[test]
+    fn every_field_survives_the_round_trip() {
+        let frame = full_frame();
+        let back = decode(&encode(&frame, 12, EncodeOptions { knn: true })).unwrap();
+        assert_eq!(back.edge_ticket, Some(12));
+        let back = Frame {
+            edge_ticket: None,
+            ..back
+        };
+        assert!(same(&frame, &back), "{frame:?}\n!=\n{back:?}");
+        assert_eq!(back.layout.dropped[0][0].to_bits(), f32::NAN.to_bits());
+    }
+
+    #[test]
+    fn the_knn_graph_stays_behind_unless_asked_for() {
+        let frame = full_frame();
+        let back = decode(&encode(&frame, 0, EncodeOptions::default())).unwrap();
+        assert_eq!(back.annotations.knn, None);
+        assert_eq!(back.annotations.cluster, frame.annotations.cluster);
+    }
+
+    #[test]
+    fn a_column_of_the_wrong_length_is_an_error_naming_it() {
+        let frame = full_frame();
+        let mut msg = EdgeFrame::decode(encode(&frame, 0, EncodeOptions::default()).as_slice()).unwrap();
+        msg.annotations.as_mut().unwrap().semantic = Some(vec![0; 4]);
+        let err = decode(&msg.encode_to_vec()).unwrap_err().to_string();
+        assert!(err.contains("'semantic'"), "{err}");
+        let err = decode(&[0xff, 0xff, 0xff]).unwrap_err().to_string();
+        assert!(err.starts_with("edge frame:"), "{err}");
+    }
+}
