@@ -215,7 +215,7 @@ pub fn run(b: &DistributedBench) -> Result<String> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let base = single(b, &dir)?;
     let mut out = format!(
-        "distributed: {} simulated {} frames through geometry → expand → MCAP, {cores} cores, loopback TCP\n\
+        "distributed: {} simulated {} frames through geometry → expand → MCAP, {cores} cores, Zenoh on loopback\n\
          {:<34} {:>10} {:>10} {:>10}\n\
          {:<34} {:>10.2} {:>10.2} {:>10}\n",
         b.frames,

@@ -128,7 +128,7 @@ pub fn run(frame: Frame, runs: usize) -> Result<String> {
         return Err(Error::msg(format!("decoded {edge_points} edge-frame points, sent {n}")));
     }
     Ok(format!(
-        "zenoh: one hop between two peer sessions over tcp/127.0.0.1, {runs} messages, labelled cloud of {n} points ({:.2} MB, {} B/point)\n\
+        "zenoh: one hop between two peer sessions linked over tcp/127.0.0.1 (payloads through shared memory, as in the Python package), {runs} messages, labelled cloud of {n} points ({:.2} MB, {} B/point)\n\
          {:<48} {:>8} {:>8}\n\
          {:<48} {:>8.3} {:>8.3}\n\
          {:<48} {:>8.3} {:>8.3}\n\

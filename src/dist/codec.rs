@@ -182,33 +182,34 @@ pub struct Knn {
     pub sq_dists: Vec<u8>,
 }
 
-/// [`ClusterStats`] on the wire.
+/// Every cluster's [`ClusterStats`] as columns (LE), one entry per cluster:
+/// a frame holds tens of thousands of clusters, too many for a message each.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct ClusterMsg {
-    /// Points.
-    #[prost(uint32, tag = "1")]
-    pub size: u32,
-    /// Mean position.
-    #[prost(float, repeated, tag = "2")]
-    pub centroid: Vec<f32>,
-    /// AABB minimum.
-    #[prost(float, repeated, tag = "3")]
-    pub min: Vec<f32>,
-    /// AABB maximum.
-    #[prost(float, repeated, tag = "4")]
-    pub max: Vec<f32>,
-    /// PCA standard deviations.
-    #[prost(float, repeated, tag = "5")]
-    pub principal_sd: Vec<f32>,
-    /// Mean intensity.
-    #[prost(float, tag = "6")]
-    pub mean_intensity: f32,
-    /// Mean normal.
-    #[prost(float, repeated, tag = "7")]
-    pub mean_normal: Vec<f32>,
-    /// Weak-label class.
-    #[prost(uint32, tag = "8")]
-    pub label: u32,
+pub struct ClusterColumns {
+    /// Points, u32.
+    #[prost(bytes = "vec", tag = "1")]
+    pub size: Vec<u8>,
+    /// Mean position, 3 × f32.
+    #[prost(bytes = "vec", tag = "2")]
+    pub centroid: Vec<u8>,
+    /// AABB minimum, 3 × f32.
+    #[prost(bytes = "vec", tag = "3")]
+    pub min: Vec<u8>,
+    /// AABB maximum, 3 × f32.
+    #[prost(bytes = "vec", tag = "4")]
+    pub max: Vec<u8>,
+    /// PCA standard deviations, 3 × f32.
+    #[prost(bytes = "vec", tag = "5")]
+    pub principal_sd: Vec<u8>,
+    /// Mean intensity, f32.
+    #[prost(bytes = "vec", tag = "6")]
+    pub mean_intensity: Vec<u8>,
+    /// Mean normal, 3 × f32.
+    #[prost(bytes = "vec", tag = "7")]
+    pub mean_normal: Vec<u8>,
+    /// Weak-label class, u16.
+    #[prost(bytes = "vec", tag = "8")]
+    pub label: Vec<u8>,
 }
 
 /// [`Annotations`] on the wire; per-point columns as LE bytes.
@@ -230,8 +231,8 @@ pub struct AnnotationsMsg {
     #[prost(bytes = "vec", optional, tag = "5")]
     pub cluster: Option<Vec<u8>>,
     /// Cluster statistics.
-    #[prost(message, repeated, tag = "6")]
-    pub clusters: Vec<ClusterMsg>,
+    #[prost(message, optional, tag = "6")]
+    pub clusters: Option<ClusterColumns>,
     /// Pseudo labels, u16 LE.
     #[prost(bytes = "vec", optional, tag = "7")]
     pub pseudo_labels: Option<Vec<u8>>,
@@ -294,8 +295,7 @@ pub struct Recorded {
 }
 
 /// A fixed-size value stored little-endian in a byte column.
-trait LeValue: Copy {
-    const SIZE: usize;
+trait LeValue: bytemuck::Pod {
     fn put(self, out: &mut Vec<u8>);
     fn get(bytes: &[u8]) -> Self;
 }
@@ -303,20 +303,23 @@ trait LeValue: Copy {
 macro_rules! le_value {
     ($($t:ty),*) => {$(
         impl LeValue for $t {
-            const SIZE: usize = std::mem::size_of::<$t>();
             fn put(self, out: &mut Vec<u8>) {
                 out.extend_from_slice(&self.to_le_bytes());
             }
             fn get(bytes: &[u8]) -> Self {
-                <$t>::from_le_bytes(bytes.try_into().expect("chunk of SIZE bytes"))
+                <$t>::from_le_bytes(bytes.try_into().expect("chunk of the value's size"))
             }
         }
     )*};
 }
 le_value!(u8, u16, u32, f32);
 
+/// A column as LE bytes: one copy on little-endian hosts (every host we target).
 fn column_bytes<T: LeValue>(values: &[T]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(values.len() * T::SIZE);
+    if cfg!(target_endian = "little") {
+        return bytemuck::cast_slice(values).to_vec();
+    }
+    let mut out = Vec::with_capacity(std::mem::size_of_val(values));
     for v in values {
         v.put(&mut out);
     }
@@ -329,15 +332,20 @@ fn flat_bytes<const N: usize>(values: &[[f32; N]]) -> Vec<u8> {
 
 /// Decode a column of `expected` values (any count when `None`), naming the field on error.
 fn column<T: LeValue>(field: &str, bytes: &[u8], expected: Option<usize>) -> Result<Vec<T>> {
-    if bytes.len() % T::SIZE != 0 || expected.is_some_and(|n| bytes.len() != n * T::SIZE) {
+    let size = std::mem::size_of::<T>();
+    if bytes.len() % size != 0 || expected.is_some_and(|n| bytes.len() != n * size) {
         return Err(Error::Decode(format!(
             "edge frame: field '{field}' holds {} bytes, expected {} values of {} bytes",
             bytes.len(),
             expected.map_or("whole".to_string(), |n| n.to_string()),
-            T::SIZE
+            size
         )));
     }
-    Ok(bytes.chunks_exact(T::SIZE).map(T::get).collect())
+    if cfg!(target_endian = "little") {
+        // Copies into a buffer aligned for T (the message's bytes need not be).
+        return Ok(bytemuck::pod_collect_to_vec(bytes));
+    }
+    Ok(bytes.chunks_exact(size).map(T::get).collect())
 }
 
 fn flat<const N: usize>(field: &str, bytes: &[u8], points: usize) -> Result<Vec<[f32; N]>> {
@@ -448,20 +456,7 @@ pub fn encode(frame: &Frame, ticket: u64, options: EncodeOptions) -> Vec<u8> {
             curvature: a.curvature.as_deref().map(column_bytes),
             surface_flags: a.surface_flags.clone(),
             cluster: a.cluster.as_deref().map(column_bytes),
-            clusters: a
-                .clusters
-                .iter()
-                .map(|c| ClusterMsg {
-                    size: c.size,
-                    centroid: c.centroid.to_vec(),
-                    min: c.min.to_vec(),
-                    max: c.max.to_vec(),
-                    principal_sd: c.principal_sd.to_vec(),
-                    mean_intensity: c.mean_intensity,
-                    mean_normal: c.mean_normal.to_vec(),
-                    label: c.label as u32,
-                })
-                .collect(),
+            clusters: (!a.clusters.is_empty()).then(|| cluster_columns(&a.clusters)),
             pseudo_labels: a.pseudo_labels.as_deref().map(column_bytes),
             segment: a.segment.as_deref().map(column_bytes),
             semantic: a.semantic.as_deref().map(column_bytes),
@@ -569,22 +564,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
             curvature: a.curvature.map(|b| column("curvature", &b, n)).transpose()?,
             surface_flags: a.surface_flags.map(|b| column("surface_flags", &b, n)).transpose()?,
             cluster: a.cluster.map(|b| column("cluster", &b, n)).transpose()?,
-            clusters: a
-                .clusters
-                .iter()
-                .map(|c| -> Result<ClusterStats> {
-                    Ok(ClusterStats {
-                        size: c.size,
-                        centroid: fixed("clusters.centroid", &c.centroid)?,
-                        min: fixed("clusters.min", &c.min)?,
-                        max: fixed("clusters.max", &c.max)?,
-                        principal_sd: fixed("clusters.principal_sd", &c.principal_sd)?,
-                        mean_intensity: c.mean_intensity,
-                        mean_normal: fixed("clusters.mean_normal", &c.mean_normal)?,
-                        label: c.label as u16,
-                    })
-                })
-                .collect::<Result<_>>()?,
+            clusters: a.clusters.map(|c| cluster_stats(&c)).transpose()?.unwrap_or_default(),
             pseudo_labels: a.pseudo_labels.map(|b| column("pseudo_labels", &b, n)).transpose()?,
             segment: a.segment.map(|b| column("segment", &b, n)).transpose()?,
             semantic: a.semantic.map(|b| column("semantic", &b, n)).transpose()?,
@@ -620,6 +600,44 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
         annotations,
         passthrough: recorded_messages(msg.passthrough),
     })
+}
+
+fn cluster_columns(clusters: &[ClusterStats]) -> ClusterColumns {
+    let gather3 = |f: fn(&ClusterStats) -> [f32; 3]| flat_bytes(&clusters.iter().map(f).collect::<Vec<_>>());
+    ClusterColumns {
+        size: column_bytes(&clusters.iter().map(|c| c.size).collect::<Vec<_>>()),
+        centroid: gather3(|c| c.centroid),
+        min: gather3(|c| c.min),
+        max: gather3(|c| c.max),
+        principal_sd: gather3(|c| c.principal_sd),
+        mean_intensity: column_bytes(&clusters.iter().map(|c| c.mean_intensity).collect::<Vec<_>>()),
+        mean_normal: gather3(|c| c.mean_normal),
+        label: column_bytes(&clusters.iter().map(|c| c.label).collect::<Vec<_>>()),
+    }
+}
+
+fn cluster_stats(c: &ClusterColumns) -> Result<Vec<ClusterStats>> {
+    let size: Vec<u32> = column("clusters.size", &c.size, None)?;
+    let n = size.len();
+    let centroid = flat::<3>("clusters.centroid", &c.centroid, n)?;
+    let min = flat::<3>("clusters.min", &c.min, n)?;
+    let max = flat::<3>("clusters.max", &c.max, n)?;
+    let principal_sd = flat::<3>("clusters.principal_sd", &c.principal_sd, n)?;
+    let mean_intensity: Vec<f32> = column("clusters.mean_intensity", &c.mean_intensity, Some(n))?;
+    let mean_normal = flat::<3>("clusters.mean_normal", &c.mean_normal, n)?;
+    let label: Vec<u16> = column("clusters.label", &c.label, Some(n))?;
+    Ok((0..n)
+        .map(|i| ClusterStats {
+            size: size[i],
+            centroid: centroid[i],
+            min: min[i],
+            max: max[i],
+            principal_sd: principal_sd[i],
+            mean_intensity: mean_intensity[i],
+            mean_normal: mean_normal[i],
+            label: label[i],
+        })
+        .collect())
 }
 
 /// Rebuild recorded messages, sharing one channel value per input channel.
