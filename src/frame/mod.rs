@@ -7,6 +7,8 @@
 
 mod classes;
 
+use std::borrow::Cow;
+
 pub use classes::{ClassInfo, ClassTable, UNLABELLED};
 
 /// Point columns of one sweep. Every column has the same length.
@@ -99,8 +101,9 @@ impl InputLayout {
         }
     }
 
-    /// The four point columns in input order, dropped points with their own values.
-    pub fn input_columns(&self, points: &PointCloud) -> [Vec<f32>; 4] {
+    /// The four point columns in input order, dropped points with their own
+    /// values; borrowed when the cloud is the input whole.
+    pub fn input_columns<'a>(&self, points: &'a PointCloud) -> [Cow<'a, [f32]>; 4] {
         let columns = [&points.x, &points.y, &points.z, &points.intensity];
         let mut out = columns.map(|c| self.scatter(c, f32::NAN));
         if let Some(kept) = &self.kept {
@@ -111,7 +114,7 @@ impl InputLayout {
                     next_kept.next();
                 } else if let Some(values) = dropped.next() {
                     for (column, v) in out.iter_mut().zip(values) {
-                        column[i] = *v;
+                        column.to_mut()[i] = *v;
                     }
                 }
             }
@@ -120,16 +123,16 @@ impl InputLayout {
     }
 
     /// Scatter a per-working-point column back to input order, filling points
-    /// that were dropped with `fill`.
-    pub fn scatter<T: Copy>(&self, values: &[T], fill: T) -> Vec<T> {
+    /// that were dropped with `fill`; borrowed when nothing was dropped.
+    pub fn scatter<'a, T: Copy>(&self, values: &'a [T], fill: T) -> Cow<'a, [T]> {
         match &self.kept {
-            None => values.to_vec(),
+            None => Cow::Borrowed(values),
             Some(kept) => {
                 let mut out = vec![fill; self.input_points];
                 for (&input_index, &v) in kept.iter().zip(values) {
                     out[input_index as usize] = v;
                 }
-                out
+                Cow::Owned(out)
             }
         }
     }
@@ -329,7 +332,7 @@ mod tests {
             kept: Some(vec![0, 2, 3]),
             dropped: vec![[f32::NAN; 4]; 2],
         };
-        assert_eq!(layout.scatter(&[7u16, 8, 9], 0), vec![7, 0, 8, 9, 0]);
-        assert_eq!(InputLayout::identity(2).scatter(&[1u32, 2], 0), vec![1, 2]);
+        assert_eq!(*layout.scatter(&[7u16, 8, 9], 0), [7, 0, 8, 9, 0]);
+        assert_eq!(*InputLayout::identity(2).scatter(&[1u32, 2], 0), [1, 2]);
     }
 }
