@@ -97,6 +97,24 @@ fn single_process_reference(path: &Path) {
     assert!(report.error.is_none(), "{:?}", report.error);
 }
 
+/// Child processes, killed if the test fails before they end.
+struct Processes(Vec<(&'static str, Child)>);
+
+impl Processes {
+    fn get(&mut self, name: &str) -> &mut Child {
+        &mut self.0.iter_mut().find(|(n, _)| *n == name).expect("started").1
+    }
+}
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
 #[test]
 fn a_worker_killed_mid_run_loses_no_frame() {
     let dir = tempfile::tempdir().unwrap();
@@ -105,40 +123,32 @@ fn a_worker_killed_mid_run_loses_no_frame() {
     let queue = format!("\"tcp/127.0.0.1:{p_queue}\"");
     let collector = format!("\"tcp/127.0.0.1:{p_collector}\"");
     let output = dir.path().join("distributed.mcap");
+    let deadline = Instant::now() + Duration::from_secs(120);
     let (tx, rx) = mpsc::channel();
-
     let job_set = |node: &str| format!("{node}.job={job}");
-    let mut collector_proc = start(
+
+    let mut procs = Processes(Vec::new());
+    let collector_sets = [
+        job_set("source"),
+        format!("source.listen=[{collector}]"),
+        format!("source.connect=[{queue}]"),
+        format!("sink.path={}", output.display()),
+    ];
+    procs.0.push((
         "collector",
-        "collector",
-        &[
-            job_set("source"),
-            format!("source.listen=[{collector}]"),
-            format!("source.connect=[{queue}]"),
-            format!("sink.path={}", output.display()),
-        ],
-        tx.clone(),
-    );
+        start("collector", "collector", &collector_sets, tx.clone()),
+    ));
     let mut source_sets: Vec<String> = DRIVE.iter().map(|s| s.to_string()).collect();
     source_sets.extend([
         job_set("sink"),
         format!("sink.listen=[{queue}]"),
         "sink.window=6".into(),
     ]);
-    let mut source_proc = start("source", "source", &source_sets, tx.clone());
-    let worker_sets = [
-        job_set("source"),
-        job_set("sink"),
-        format!("source.connect=[{queue}, {collector}]"),
-        format!("sink.connect=[{collector}]"),
-    ];
-    let mut workers = [
-        ("worker-a", start("worker-a", "worker", &worker_sets, tx.clone())),
-        ("worker-b", start("worker-b", "worker", &worker_sets, tx.clone())),
-    ];
-    drop(tx);
+    procs
+        .0
+        .push(("source", start("source", "source", &source_sets, tx.clone())));
 
-    // Learn each worker's id from its log, then watch the assignments.
+    // Watch the dispatcher's assignment notices; subscribe before any worker exists.
     let session = open_session("peer", &[format!("tcp/127.0.0.1:{p_queue}")], &[], false).unwrap();
     let (assigned_tx, assigned) = mpsc::channel::<String>();
     let _sub = session
@@ -148,7 +158,24 @@ fn a_worker_killed_mid_run_loses_no_frame() {
         })
         .wait()
         .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(120);
+    while session.info().peers_zid().wait().next().is_none() {
+        assert!(Instant::now() < deadline, "the source process never listened");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+
+    let worker_sets = [
+        job_set("source"),
+        job_set("sink"),
+        format!("source.connect=[{queue}, {collector}]"),
+        format!("sink.connect=[{collector}]"),
+    ];
+    for name in ["worker-a", "worker-b"] {
+        procs.0.push((name, start(name, "worker", &worker_sets, tx.clone())));
+    }
+    drop(tx);
+
+    // Each worker's id is in its log.
     let mut log = Vec::new();
     let mut worker_ids = std::collections::HashMap::new();
     while worker_ids.len() < 2 {
@@ -159,21 +186,29 @@ fn a_worker_killed_mid_run_loses_no_frame() {
         }
         log.push(format!("{name}: {line}"));
     }
-    // Kill the worker that is handed the fourth frame, at once: it is
-    // processing that frame, which dies with it.
-    let victim = assigned
-        .iter()
-        .nth(3)
-        .map(|notice| notice.split_whitespace().nth(1).unwrap().to_string())
-        .expect("frames are handed out");
-    let victim_name = &worker_ids[&victim];
-    let (killed, other) = if workers[0].0 == victim_name { (0, 1) } else { (1, 0) };
-    workers[killed].1.kill().unwrap();
-    workers[killed].1.wait().unwrap();
+    // Kill the worker handed the second frame, at once: it is processing that
+    // frame, which dies with it.
+    let notice = (0..2)
+        .map(|_| {
+            assigned
+                .recv_timeout(deadline - Instant::now())
+                .expect("frames are handed out")
+        })
+        .last()
+        .unwrap();
+    let victim = notice.split_whitespace().nth(1).unwrap().to_string();
+    let victim_name = worker_ids[&victim].clone();
+    let survivor_name = if victim_name == "worker-a" {
+        "worker-b"
+    } else {
+        "worker-a"
+    };
+    procs.get(&victim_name).kill().unwrap();
+    procs.get(&victim_name).wait().unwrap();
 
-    wait(&mut collector_proc, "collector", deadline);
-    wait(&mut source_proc, "source", deadline);
-    wait(&mut workers[other].1, "surviving worker", deadline);
+    wait(procs.get("collector"), "collector", deadline);
+    wait(procs.get("source"), "source", deadline);
+    wait(procs.get(survivor_name), "surviving worker", deadline);
     let log: Vec<String> = log
         .into_iter()
         .chain(rx.try_iter().map(|(p, l)| format!("{p}: {l}")))

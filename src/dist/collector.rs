@@ -265,6 +265,15 @@ impl Collector {
                 .unwrap_or_default();
             if let Ok(status) = serde_json::from_str::<Status>(&text) {
                 self.issued = status.tickets;
+                if self.next < status.written {
+                    // A collector before this one wrote those; the dispatcher holds them no more.
+                    tracing::warn!(
+                        "collector: tickets below {} were written by an earlier collector; starting there",
+                        status.written
+                    );
+                    self.next = status.written;
+                    self.ready = self.ready.split_off(&self.next);
+                }
                 if status.finished {
                     self.total = Some(status.tickets);
                 }
@@ -309,5 +318,31 @@ impl Source for Collector {
             self.redone
         );
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_dead_workers_outstanding_tickets_are_queued_again() {
+        let mut ledger = Ledger::default();
+        ledger.assigned(0, "a".into());
+        ledger.assigned(1, "b".into());
+        ledger.assigned(2, "a".into());
+        ledger.outstanding.remove(&0); // ticket 0's result arrived
+        assert_eq!(ledger.worker_died("a"), vec![2]);
+        assert_eq!(ledger.worker_died("c"), Vec::<u64>::new());
+        assert_eq!(ledger.redo, vec![2]);
+    }
+
+    #[test]
+    fn a_notice_heard_after_the_workers_death_is_queued_again_at_once() {
+        let mut ledger = Ledger::default();
+        assert!(ledger.worker_died("a").is_empty());
+        ledger.assigned(5, "a".into());
+        ledger.assigned(6, "b".into());
+        assert_eq!(ledger.redo, vec![5]);
     }
 }

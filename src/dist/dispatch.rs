@@ -25,6 +25,9 @@ use crate::runtime::Sink;
 /// below the workers' query timeout, so a late reply never meets a closed query.
 const HOLD: Duration = Duration::from_millis(500);
 
+/// How long the end of a run waits for an absent collector to come back.
+const COLLECTOR_GRACE: Duration = Duration::from_secs(10);
+
 /// How often held queries are looked at.
 const TICK: Duration = Duration::from_millis(50);
 
@@ -345,7 +348,14 @@ impl Sink for WorkQueue {
         let deadline = Instant::now() + self.options.drain_timeout;
         let mut s = self.shared.lock();
         let mut last_note = Instant::now();
+        let mut collector_absent_since: Option<Instant> = None;
         while !s.all_written() && Instant::now() < deadline {
+            // Without a collector nothing more can be confirmed: give it a grace period to come back.
+            if s.collector_present {
+                collector_absent_since = None;
+            } else if collector_absent_since.get_or_insert_with(Instant::now).elapsed() >= COLLECTOR_GRACE {
+                break;
+            }
             let (guard, _) = self
                 .shared
                 .changed
@@ -372,8 +382,9 @@ impl Sink for WorkQueue {
         }
         if written < total {
             return Err(Error::msg(format!(
-                "dispatcher: the collector confirmed {written} of {total} frames within {:?}; \
-                 frames from ticket {written} on may be missing from its output",
+                "dispatcher: the collector confirmed {written} of {total} frames (drain timeout {:?}, \
+                 no collector for {COLLECTOR_GRACE:?} ends the wait); frames from ticket {written} on may be \
+                 missing from its output",
                 self.options.drain_timeout
             )));
         }
