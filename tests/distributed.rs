@@ -188,14 +188,12 @@ fn a_worker_killed_mid_run_loses_no_frame() {
     }
     // Kill the worker handed the second frame, at once: it is processing that
     // frame, which dies with it.
-    let notice = (0..2)
-        .map(|_| {
-            assigned
-                .recv_timeout(deadline - Instant::now())
-                .expect("frames are handed out")
-        })
-        .last()
-        .unwrap();
+    let mut notice = String::new();
+    for _ in 0..2 {
+        notice = assigned
+            .recv_timeout(deadline - Instant::now())
+            .expect("frames are handed out");
+    }
     let victim = notice.split_whitespace().nth(1).unwrap().to_string();
     let victim_name = worker_ids[&victim].clone();
     let survivor_name = if victim_name == "worker-a" {
