@@ -25,8 +25,9 @@ use crate::runtime::Sink;
 /// below the workers' query timeout, so a late reply never meets a closed query.
 const HOLD: Duration = Duration::from_millis(500);
 
-/// How long the end of a run waits for an absent collector to come back.
-const COLLECTOR_GRACE: Duration = Duration::from_secs(10);
+/// How long the dispatcher waits for an absent collector to come back (a
+/// restarted collector resumes at the watermark) before it gives up.
+const COLLECTOR_GRACE: Duration = Duration::from_secs(60);
 
 /// How often held queries are looked at.
 const TICK: Duration = Duration::from_millis(50);
@@ -43,6 +44,8 @@ struct State {
     finished: bool,
     written: u64,
     collector_present: bool,
+    /// Since when no collector is present (the start of the run before the first one).
+    collector_absent_since: Option<Instant>,
     handed_out: u64,
     requeued: u64,
 }
@@ -50,6 +53,14 @@ struct State {
 impl State {
     fn all_written(&self) -> bool {
         self.finished && self.written >= self.next_ticket
+    }
+
+    /// No collector for longer than the grace period: nothing more can be confirmed.
+    fn collector_lost(&self) -> bool {
+        !self.collector_present
+            && self
+                .collector_absent_since
+                .is_some_and(|t| t.elapsed() >= COLLECTOR_GRACE)
     }
 }
 
@@ -197,7 +208,10 @@ impl WorkQueue {
     /// Serve the job under `keys` on `session`.
     pub fn open(session: zenoh::Session, keys: Keys, options: WorkQueueOptions) -> Result<Self> {
         let shared = Arc::new(Shared {
-            state: Mutex::new(State::default()),
+            state: Mutex::new(State {
+                collector_absent_since: Some(Instant::now()),
+                ..State::default()
+            }),
             changed: Condvar::new(),
             keys: keys.clone(),
             session: session.clone(),
@@ -266,6 +280,7 @@ impl WorkQueue {
                 let present = sample.kind() == SampleKind::Put;
                 let mut s = on_collector.lock();
                 s.collector_present = present;
+                s.collector_absent_since = (!present).then(Instant::now);
                 if present {
                     tracing::info!("dispatcher: collector present");
                 } else if !s.all_written() {
@@ -319,6 +334,13 @@ impl Sink for WorkQueue {
         let mut s = self.shared.lock();
         let mut last_note = Instant::now();
         while s.retained.len() >= self.options.window {
+            if s.collector_lost() {
+                return Err(Error::msg(format!(
+                    "dispatcher: no collector for {COLLECTOR_GRACE:?} and the window of {} frames is full; \
+                     frames from ticket {} on were not delivered",
+                    self.options.window, s.written
+                )));
+            }
             let (guard, _) = self
                 .shared
                 .changed
@@ -348,14 +370,7 @@ impl Sink for WorkQueue {
         let deadline = Instant::now() + self.options.drain_timeout;
         let mut s = self.shared.lock();
         let mut last_note = Instant::now();
-        let mut collector_absent_since: Option<Instant> = None;
-        while !s.all_written() && Instant::now() < deadline {
-            // Without a collector nothing more can be confirmed: give it a grace period to come back.
-            if s.collector_present {
-                collector_absent_since = None;
-            } else if collector_absent_since.get_or_insert_with(Instant::now).elapsed() >= COLLECTOR_GRACE {
-                break;
-            }
+        while !s.all_written() && Instant::now() < deadline && !s.collector_lost() {
             let (guard, _) = self
                 .shared
                 .changed
