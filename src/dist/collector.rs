@@ -86,6 +86,7 @@ pub struct Collector {
     last_progress: Instant,
     last_status: Option<Instant>,
     attempts: HashMap<u64, u32>,
+    emitted: u64,
     duplicates: u64,
     redone: u64,
 }
@@ -174,6 +175,7 @@ impl Collector {
             last_progress: Instant::now(),
             last_status: None,
             attempts: HashMap::new(),
+            emitted: 0,
             duplicates: 0,
             redone: 0,
         })
@@ -287,6 +289,7 @@ impl Source for Collector {
         loop {
             if let Some(frame) = self.ready.remove(&self.next) {
                 self.next += 1;
+                self.emitted += 1;
                 self.last_progress = Instant::now();
                 if let Err(e) = self.written.put(self.next.to_string()).wait() {
                     tracing::warn!("collector: cannot publish the watermark: {e}");
@@ -312,7 +315,8 @@ impl Source for Collector {
 
     fn finish(&mut self) -> Result<()> {
         tracing::info!(
-            "collector: {} frames in order, {} duplicates dropped, {} asked for again",
+            "collector: {} frames in order (up to ticket {}), {} duplicates dropped, {} asked for again",
+            self.emitted,
             self.next,
             self.duplicates,
             self.redone
