@@ -275,6 +275,10 @@ impl Collector {
                     );
                     self.next = status.written;
                     self.ready = self.ready.split_off(&self.next);
+                    // Results published while no collector listened are gone: ask for every
+                    // ticket handed out since (duplicates of those still in flight are dropped).
+                    let missing = (self.next..status.tickets).filter(|t| !self.ready.contains_key(t));
+                    lock(&self.ledger).redo.extend(missing);
                 }
                 if status.finished {
                     self.total = Some(status.tickets);
