@@ -22,14 +22,6 @@ const FRAMES: usize = 16;
 /// The drive every run processes: small clouds keep four processes on two cores quick.
 const DRIVE: [&str; 3] = ["source.frames=16", "source.sensor=vlp32", "source.seed=3"];
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// `lidarflow run pipelines/distributed/{part}.toml --set ...`, its stderr
 /// forwarded line by line to `lines`, tagged with `name`.
 fn start(name: &str, part: &str, sets: &[String], lines: mpsc::Sender<(String, String)>) -> Child {
@@ -118,7 +110,7 @@ impl Drop for Processes {
 #[test]
 fn a_worker_killed_mid_run_loses_no_frame() {
     let dir = tempfile::tempdir().unwrap();
-    let (p_queue, p_collector) = (free_port(), free_port());
+    let (p_queue, p_collector) = (common::free_port(), common::free_port());
     let job = format!("lidarflow-test/{}", std::process::id());
     let queue = format!("\"tcp/127.0.0.1:{p_queue}\"");
     let collector = format!("\"tcp/127.0.0.1:{p_collector}\"");

@@ -11,24 +11,9 @@ use lidarflow::frame::Ecosystem;
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::ClassTable;
 
-fn protoc_ready() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import grpc_tools.protoc"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must install grpcio-tools (tests/requirements.txt)"
-        );
-        eprintln!("SKIP: grpcio-tools is not installed (pip install -r tests/requirements.txt)");
-    }
-    ok
-}
-
 #[test]
 fn the_committed_schema_reads_a_processed_frame() {
-    if !protoc_ready() {
+    if !common::python_imports("grpc_tools.protoc", "grpcio-tools") {
         return;
     }
     let classes = ClassTable::default();

@@ -10,29 +10,6 @@ use std::process::{Command, Stdio};
 use lidarflow::pipeline::{BuildContext, PipelineFile};
 use lidarflow::{RunOptions, StopHandle};
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn zenoh_python_ready() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import zenoh, mcap_ros2"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must install eclipse-zenoh (tests/requirements.txt)"
-        );
-        eprintln!("SKIP: eclipse-zenoh is not installed (pip install -r tests/requirements.txt)");
-    }
-    ok
-}
-
 fn peer(port: u16, frames: u32, first: u32) -> std::process::Child {
     Command::new("python3")
         .arg(common::root().join("tests/python/zenoh_peer.py"))
@@ -71,11 +48,11 @@ fn live_pipeline(port: u16) -> lidarflow::Pipeline {
 
 #[test]
 fn clouds_from_a_python_peer_come_back_labelled() {
-    if !zenoh_python_ready() {
+    if !common::python_imports("zenoh, mcap_ros2", "eclipse-zenoh") {
         return;
     }
     const FRAMES: u32 = 12;
-    let port = free_port();
+    let port = common::free_port();
     let child = peer(port, FRAMES, 0);
     std::thread::sleep(std::time::Duration::from_millis(700));
     let pipeline = live_pipeline(port);
@@ -99,10 +76,10 @@ fn clouds_from_a_python_peer_come_back_labelled() {
 
 #[test]
 fn a_peer_that_goes_away_and_comes_back_is_picked_up_again() {
-    if !zenoh_python_ready() {
+    if !common::python_imports("zenoh, mcap_ros2", "eclipse-zenoh") {
         return;
     }
-    let port = free_port();
+    let port = common::free_port();
     let first = peer(port, 4, 0);
     std::thread::sleep(std::time::Duration::from_millis(700));
     let pipeline = live_pipeline(port);

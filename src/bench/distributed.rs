@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use super::free_loopback_port;
 use crate::error::{Error, Result};
 use crate::pipeline::{BuildContext, PipelineFile};
 use crate::runtime::RunOptions;
@@ -29,13 +30,6 @@ pub struct DistributedBench {
     pub workers: Vec<usize>,
     /// Simulated sensor preset.
     pub sensor: String,
-}
-
-fn free_port() -> Result<u16> {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .map_err(|e| Error::msg(format!("no free loopback port: {e}")))
 }
 
 struct Run {
@@ -109,7 +103,7 @@ fn labelled_frames(path: &Path) -> Result<usize> {
 }
 
 fn distributed(b: &DistributedBench, dir: &Path, workers: usize) -> Result<f64> {
-    let (p_queue, p_collector) = (free_port()?, free_port()?);
+    let (p_queue, p_collector) = (free_loopback_port()?, free_loopback_port()?);
     let job = format!("lidarflow-bench/{}/{workers}", std::process::id());
     let queue = format!("\"tcp/127.0.0.1:{p_queue}\"");
     let collector = format!("\"tcp/127.0.0.1:{p_collector}\"");

@@ -79,10 +79,7 @@ fn hop(
 
 /// Run the benchmark; returns the report text.
 pub fn run(frame: Frame, runs: usize) -> Result<String> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map_err(|e| Error::msg(e.to_string()))?
-        .port();
+    let port = super::free_loopback_port()?;
     let a = session(Some(port), None)?;
     let b = session(None, Some(port))?;
     let n = frame.len();

@@ -12,7 +12,7 @@ use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
 use super::codec;
-use super::{worker_id_of, Keys, Status};
+use super::{payload_text, worker_id_of, Keys, Status};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::runtime::{Source, StopHandle};
@@ -117,11 +117,7 @@ impl Collector {
         let assigned_sub = session
             .declare_subscriber(keys.assigned())
             .callback(move |sample| {
-                let text = sample
-                    .payload()
-                    .try_to_string()
-                    .map(|s| s.into_owned())
-                    .unwrap_or_default();
+                let text = payload_text(sample.payload());
                 let mut parts = text.split_whitespace();
                 if let (Some(Ok(ticket)), Some(worker)) = (parts.next().map(str::parse), parts.next()) {
                     lock(&on_assigned).assigned(ticket, worker.to_string());
@@ -260,11 +256,7 @@ impl Collector {
         };
         while let Ok(reply) = replies.recv() {
             let Ok(sample) = reply.result() else { continue };
-            let text = sample
-                .payload()
-                .try_to_string()
-                .map(|s| s.into_owned())
-                .unwrap_or_default();
+            let text = payload_text(sample.payload());
             if let Ok(status) = serde_json::from_str::<Status>(&text) {
                 self.issued = status.tickets;
                 if self.next < status.written {

@@ -16,7 +16,7 @@ use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
 use super::codec::{self, EncodeOptions};
-use super::{parse_tickets, Keys, Status, EDGE_FRAME_SCHEMA};
+use super::{parse_tickets, payload_text, Keys, Status, EDGE_FRAME_SCHEMA};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::runtime::Sink;
@@ -161,6 +161,13 @@ impl Shared {
         self.changed.notify_all();
     }
 
+    /// Wait up to `timeout` for a change of state.
+    fn wait_changed<'a>(&self, s: MutexGuard<'a, State>, timeout: Duration) -> MutexGuard<'a, State> {
+        self.changed
+            .wait_timeout(s, timeout)
+            .map_or_else(|poisoned| poisoned.into_inner().0, |(guard, _)| guard)
+    }
+
     fn status(&self) -> Status {
         let s = self.lock();
         Status {
@@ -234,10 +241,7 @@ impl WorkQueue {
         let redo = queryable(
             keys.redo(),
             Box::new(|shared, query| {
-                let text = query
-                    .payload()
-                    .map(|p| p.try_to_string().map(|s| s.into_owned()).unwrap_or_default())
-                    .unwrap_or_default();
+                let text = query.payload().map(payload_text).unwrap_or_default();
                 let tickets = parse_tickets(&text);
                 let queued = shared.requeue(&tickets);
                 tracing::info!("dispatcher: collector asked again for tickets {tickets:?}; {queued} queued");
@@ -259,11 +263,7 @@ impl WorkQueue {
         let written = session
             .declare_subscriber(keys.written())
             .callback(move |sample| {
-                let text = sample
-                    .payload()
-                    .try_to_string()
-                    .map(|s| s.into_owned())
-                    .unwrap_or_default();
+                let text = payload_text(sample.payload());
                 if let Ok(watermark) = text.trim().parse() {
                     on_written.mark_written(watermark);
                     on_written.serve();
@@ -341,12 +341,7 @@ impl Sink for WorkQueue {
                     self.options.window, s.written
                 )));
             }
-            let (guard, _) = self
-                .shared
-                .changed
-                .wait_timeout(s, Duration::from_secs(1))
-                .unwrap_or_else(|poisoned| poisoned.into_inner());
-            s = guard;
+            s = self.shared.wait_changed(s, Duration::from_secs(1));
             if last_note.elapsed() >= Duration::from_secs(10) {
                 tracing::info!(
                     "dispatcher: window of {} frames full, waiting for the collector (written up to ticket {})",
@@ -371,12 +366,7 @@ impl Sink for WorkQueue {
         let mut s = self.shared.lock();
         let mut last_note = Instant::now();
         while !s.all_written() && Instant::now() < deadline && !s.collector_lost() {
-            let (guard, _) = self
-                .shared
-                .changed
-                .wait_timeout(s, Duration::from_millis(200))
-                .unwrap_or_else(|poisoned| poisoned.into_inner());
-            s = guard;
+            s = self.shared.wait_changed(s, Duration::from_millis(200));
             if last_note.elapsed() >= Duration::from_secs(10) {
                 tracing::info!(
                     "dispatcher: source done; the collector has written {} of {} frames",

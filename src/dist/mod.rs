@@ -139,6 +139,12 @@ pub fn worker_id_of(token_key: &str) -> &str {
     token_key.rsplit('/').next().unwrap_or(token_key)
 }
 
+/// A control payload as text (empty when it is not UTF-8).
+#[cfg(feature = "zenoh")]
+fn payload_text(payload: &zenoh::bytes::ZBytes) -> String {
+    payload.try_to_string().map(|s| s.into_owned()).unwrap_or_default()
+}
+
 /// Parse a whitespace-separated list of tickets.
 pub fn parse_tickets(text: &str) -> Vec<u64> {
     text.split_whitespace().filter_map(|t| t.parse().ok()).collect()

@@ -9,7 +9,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
 use super::codec::{self, EncodeOptions};
-use super::{Keys, EDGE_FRAME_SCHEMA};
+use super::{payload_text, Keys, EDGE_FRAME_SCHEMA};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::runtime::{Sink, Source, StopHandle};
@@ -74,7 +74,7 @@ impl WorkSource {
             let sample = match reply.result() {
                 Ok(sample) => sample,
                 Err(e) => {
-                    let why = e.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default();
+                    let why = payload_text(e.payload());
                     return Err(Error::msg(format!(
                         "worker: the work queue answered with an error: {why}"
                     )));

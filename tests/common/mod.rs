@@ -62,3 +62,29 @@ pub fn shared_data(sub: &str) -> Option<PathBuf> {
         None
     }
 }
+
+/// A free TCP port on 127.0.0.1 (bound, then released for the caller's process).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Whether python3 can import `modules` (e.g. "zenoh, mcap_ros2"). Where it
+/// cannot, the caller skips with a message naming `what`; under `CI` that fails.
+pub fn python_imports(modules: &str, what: &str) -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must install {what} (tests/requirements.txt)"
+        );
+        eprintln!("SKIP: {what} is not installed (pip install -r tests/requirements.txt)");
+    }
+    ok
+}
