@@ -1,8 +1,8 @@
-//! A pipeline split across processes on loopback: one source process, two
-//! workers and a collector, each a `lidarflow run` of the files in
-//! `pipelines/distributed/`. One worker is killed while it holds a frame; the
-//! collector's MCAP must still equal, message for message, what the same stages
-//! write in a single process.
+//! A pipeline split across processes on loopback: one source process, workers
+//! and a collector, each a `lidarflow run` of the files in
+//! `pipelines/distributed/`. A worker is killed while it holds a frame, or the
+//! collector is stopped and started again; the output must still equal,
+//! message for message, what the same stages write in a single process.
 #![cfg(feature = "zenoh")]
 
 mod common;
@@ -107,116 +107,123 @@ impl Drop for Processes {
     }
 }
 
-#[test]
-fn a_worker_killed_mid_run_loses_no_frame() {
-    let dir = tempfile::tempdir().unwrap();
-    let (p_queue, p_collector) = (common::free_port(), common::free_port());
-    let job = format!("lidarflow-test/{}", std::process::id());
-    let queue = format!("\"tcp/127.0.0.1:{p_queue}\"");
-    let collector = format!("\"tcp/127.0.0.1:{p_collector}\"");
-    let output = dir.path().join("distributed.mcap");
-    let deadline = Instant::now() + Duration::from_secs(120);
-    let (tx, rx) = mpsc::channel();
-    let job_set = |node: &str| format!("{node}.job={job}");
+/// One distributed job on loopback: its ports, key root, processes and logs.
+struct Job {
+    queue: String,
+    collector: String,
+    key: String,
+    deadline: Instant,
+    procs: Processes,
+    lines: mpsc::Sender<(String, String)>,
+    log: mpsc::Receiver<(String, String)>,
+    _session: zenoh::Session,
+    _sub: zenoh::pubsub::Subscriber<()>,
+    assigned: mpsc::Receiver<String>,
+}
 
-    let mut procs = Processes(Vec::new());
-    let collector_sets = [
-        job_set("source"),
-        format!("source.listen=[{collector}]"),
-        format!("source.connect=[{queue}]"),
-        format!("sink.path={}", output.display()),
-    ];
-    procs.0.push((
-        "collector",
-        start("collector", "collector", &collector_sets, tx.clone()),
-    ));
-    let mut source_sets: Vec<String> = DRIVE.iter().map(|s| s.to_string()).collect();
-    source_sets.extend([
-        job_set("sink"),
-        format!("sink.listen=[{queue}]"),
-        "sink.window=6".into(),
-    ]);
-    procs
-        .0
-        .push(("source", start("source", "source", &source_sets, tx.clone())));
-
-    // Watch the dispatcher's assignment notices; subscribe before any worker exists.
-    let session = open_session("peer", &[format!("tcp/127.0.0.1:{p_queue}")], &[], false).unwrap();
-    let (assigned_tx, assigned) = mpsc::channel::<String>();
-    let _sub = session
-        .declare_subscriber(format!("{job}/assigned"))
-        .callback(move |s| {
-            let _ = assigned_tx.send(s.payload().try_to_string().unwrap().into_owned());
-        })
-        .wait()
-        .unwrap();
-    while session.info().peers_zid().wait().next().is_none() {
-        assert!(Instant::now() < deadline, "the source process never listened");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(300));
-
-    let worker_sets = [
-        job_set("source"),
-        job_set("sink"),
-        format!("source.connect=[{queue}, {collector}]"),
-        format!("sink.connect=[{collector}]"),
-    ];
-    for name in ["worker-a", "worker-b"] {
-        procs.0.push((name, start(name, "worker", &worker_sets, tx.clone())));
-    }
-    drop(tx);
-
-    // Each worker's id is in its log.
-    let mut log = Vec::new();
-    let mut worker_ids = std::collections::HashMap::new();
-    while worker_ids.len() < 2 {
-        let (name, line) = rx.recv_timeout(deadline - Instant::now()).expect("workers start");
-        if line.contains("joining job") {
-            let id = line.split("worker ").nth(1).and_then(|r| r.split(':').next()).unwrap();
-            worker_ids.insert(id.to_string(), name.clone());
+impl Job {
+    /// Start the source process, and watch its assignment notices before any
+    /// worker exists.
+    fn start(name: &str) -> Self {
+        let p_queue = common::free_port();
+        let key = format!("lidarflow-test/{}/{name}", std::process::id());
+        let (lines, log) = mpsc::channel();
+        let mut source_sets: Vec<String> = DRIVE.iter().map(|s| s.to_string()).collect();
+        source_sets.extend([
+            format!("sink.job={key}"),
+            format!("sink.listen=[\"tcp/127.0.0.1:{p_queue}\"]"),
+            "sink.window=6".into(),
+        ]);
+        let procs = Processes(vec![("source", start("source", "source", &source_sets, lines.clone()))]);
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let session = open_session("peer", &[format!("tcp/127.0.0.1:{p_queue}")], &[], false).unwrap();
+        let (assigned_tx, assigned) = mpsc::channel::<String>();
+        let sub = session
+            .declare_subscriber(format!("{key}/assigned"))
+            .callback(move |s| {
+                let _ = assigned_tx.send(s.payload().try_to_string().unwrap().into_owned());
+            })
+            .wait()
+            .unwrap();
+        while session.info().peers_zid().wait().next().is_none() {
+            assert!(Instant::now() < deadline, "the source process never listened");
+            std::thread::sleep(Duration::from_millis(20));
         }
-        log.push(format!("{name}: {line}"));
+        std::thread::sleep(Duration::from_millis(300));
+        Self {
+            queue: format!("\"tcp/127.0.0.1:{p_queue}\""),
+            collector: format!("\"tcp/127.0.0.1:{}\"", common::free_port()),
+            key,
+            deadline,
+            procs,
+            lines,
+            log,
+            _session: session,
+            _sub: sub,
+            assigned,
+        }
     }
-    // Kill the worker handed the second frame, at once: it is processing that
-    // frame, which dies with it.
-    let mut notice = String::new();
-    for _ in 0..2 {
-        notice = assigned
-            .recv_timeout(deadline - Instant::now())
-            .expect("frames are handed out");
+
+    fn collector(&mut self, name: &'static str, output: &Path) {
+        let sets = [
+            format!("source.job={}", self.key),
+            format!("source.listen=[{}]", self.collector),
+            format!("source.connect=[{}]", self.queue),
+            format!("sink.path={}", output.display()),
+        ];
+        self.procs
+            .0
+            .push((name, start(name, "collector", &sets, self.lines.clone())));
     }
-    let victim = notice.split_whitespace().nth(1).unwrap().to_string();
-    let victim_name = worker_ids[&victim].clone();
-    let survivor_name = if victim_name == "worker-a" {
-        "worker-b"
-    } else {
-        "worker-a"
-    };
-    procs.get(&victim_name).kill().unwrap();
-    procs.get(&victim_name).wait().unwrap();
 
-    wait(procs.get("collector"), "collector", deadline);
-    wait(procs.get("source"), "source", deadline);
-    wait(procs.get(survivor_name), "surviving worker", deadline);
-    let log: Vec<String> = log
-        .into_iter()
-        .chain(rx.try_iter().map(|(p, l)| format!("{p}: {l}")))
-        .collect();
-    let log_text = log.join("\n");
-    assert!(
-        log_text.contains(&format!("worker {victim} is gone holding tickets")),
-        "the collector noticed the death:\n{log_text}"
-    );
-    assert!(log_text.contains("asked again for tickets"), "{log_text}");
+    fn worker(&mut self, name: &'static str) {
+        let sets = [
+            format!("source.job={}", self.key),
+            format!("sink.job={}", self.key),
+            format!("source.connect=[{}, {}]", self.queue, self.collector),
+            format!("sink.connect=[{}]", self.collector),
+        ];
+        self.procs
+            .0
+            .push((name, start(name, "worker", &sets, self.lines.clone())));
+    }
 
-    let reference = dir.path().join("single.mcap");
+    /// The worker id of the `n`-th assignment notice from now on (1-based).
+    fn nth_assignment(&self, n: usize) -> String {
+        let mut notice = String::new();
+        for _ in 0..n {
+            notice = self
+                .assigned
+                .recv_timeout(self.deadline - Instant::now())
+                .expect("frames are handed out");
+        }
+        notice.split_whitespace().nth(1).unwrap().to_string()
+    }
+
+    fn wait(&mut self, name: &str) {
+        let deadline = self.deadline;
+        wait(self.procs.get(name), name, deadline);
+    }
+
+    /// Every log line so far, `name: line`.
+    fn log_text(&self) -> String {
+        self.log
+            .try_iter()
+            .map(|(p, l)| format!("{p}: {l}"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+/// Assert `got`, the labelled clouds and boxes of the job's output files in
+/// order, equals the single-process run message for message.
+fn assert_same_as_single_process(got: &[(String, u64, Vec<u8>)], dir: &Path) {
+    let reference = dir.join("single.mcap");
     single_process_reference(&reference);
-    let got = messages(&output);
     let want = messages(&reference);
     let labels = |m: &[(String, u64, Vec<u8>)]| m.iter().filter(|(t, _, _)| t == "/lidarflow/labels").count();
     assert_eq!(labels(&want), FRAMES);
-    assert_eq!(labels(&got), FRAMES, "every frame exactly once");
+    assert_eq!(labels(got), FRAMES, "every frame exactly once");
     assert_eq!(got.len(), want.len());
     for (i, (g, w)) in got.iter().zip(&want).enumerate() {
         assert_eq!((&g.0, g.1), (&w.0, w.1), "message {i}: topic and time, in order");
@@ -226,4 +233,83 @@ fn a_worker_killed_mid_run_loses_no_frame() {
             g.0
         );
     }
+}
+
+#[test]
+fn a_worker_killed_mid_run_loses_no_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let output = dir.path().join("distributed.mcap");
+    let mut job = Job::start("kill");
+    job.collector("collector", &output);
+    job.worker("worker-a");
+    job.worker("worker-b");
+
+    // Each worker's id is in its log.
+    let mut log = Vec::new();
+    let mut worker_ids = std::collections::HashMap::new();
+    while worker_ids.len() < 2 {
+        let (name, line) = job
+            .log
+            .recv_timeout(job.deadline - Instant::now())
+            .expect("workers start");
+        if line.contains("joining job") {
+            let id = line.split("worker ").nth(1).and_then(|r| r.split(':').next()).unwrap();
+            worker_ids.insert(id.to_string(), name.clone());
+        }
+        log.push(format!("{name}: {line}"));
+    }
+    // Kill the worker handed the second frame, at once: it is processing that
+    // frame, which dies with it.
+    let victim = job.nth_assignment(2);
+    let victim_name = worker_ids[&victim].clone();
+    let survivor = if victim_name == "worker-a" {
+        "worker-b"
+    } else {
+        "worker-a"
+    };
+    job.procs.get(&victim_name).kill().unwrap();
+    job.procs.get(&victim_name).wait().unwrap();
+
+    job.wait("collector");
+    job.wait("source");
+    job.wait(survivor);
+    let log_text = log.join("\n") + "\n" + &job.log_text();
+    assert!(
+        log_text.contains(&format!("worker {victim} is gone holding tickets")),
+        "the collector noticed the death:\n{log_text}"
+    );
+    assert!(log_text.contains("asked again for tickets"), "{log_text}");
+    assert_same_as_single_process(&messages(&output), dir.path());
+}
+
+#[test]
+fn a_collector_stopped_mid_run_and_started_again_resumes_where_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let (first, second) = (dir.path().join("first.mcap"), dir.path().join("second.mcap"));
+    let mut job = Job::start("restart");
+    job.collector("collector-1", &first);
+    job.worker("worker");
+    job.nth_assignment(5);
+    // Ctrl-C: the first collector finishes its file with what it has written.
+    let pid = job.procs.get("collector-1").id().to_string();
+    assert!(Command::new("kill").args(["-INT", &pid]).status().unwrap().success());
+    let status = job.procs.get("collector-1").wait().unwrap();
+    assert_eq!(status.code(), Some(130), "stopped by Ctrl-C, outputs finished");
+    job.collector("collector-2", &second);
+    job.wait("collector-2");
+    job.wait("source");
+    job.wait("worker");
+
+    let log_text = job.log_text();
+    assert!(
+        log_text.contains("written by an earlier collector; starting there"),
+        "{log_text}"
+    );
+    let (a, b) = (messages(&first), messages(&second));
+    assert!(
+        !a.is_empty() && !b.is_empty(),
+        "both collectors wrote frames:\n{log_text}"
+    );
+    let both: Vec<_> = a.into_iter().chain(b).collect();
+    assert_same_as_single_process(&both, dir.path());
 }
