@@ -43,8 +43,8 @@ struct State {
     next_ticket: u64,
     finished: bool,
     written: u64,
-    collector_present: bool,
-    /// Since when no collector is present (the start of the run before the first one).
+    /// Since when no collector is present (`None` while one is; the start of
+    /// the run before the first one).
     collector_absent_since: Option<Instant>,
     handed_out: u64,
     requeued: u64,
@@ -55,12 +55,14 @@ impl State {
         self.finished && self.written >= self.next_ticket
     }
 
+    fn collector_present(&self) -> bool {
+        self.collector_absent_since.is_none()
+    }
+
     /// No collector for longer than the grace period: nothing more can be confirmed.
     fn collector_lost(&self) -> bool {
-        !self.collector_present
-            && self
-                .collector_absent_since
-                .is_some_and(|t| t.elapsed() >= COLLECTOR_GRACE)
+        self.collector_absent_since
+            .is_some_and(|t| t.elapsed() >= COLLECTOR_GRACE)
     }
 }
 
@@ -87,7 +89,7 @@ impl Shared {
         let mut answers = Vec::new();
         {
             let mut s = self.lock();
-            while s.collector_present && !s.waiting.is_empty() && !s.pending.is_empty() {
+            while s.collector_present() && !s.waiting.is_empty() && !s.pending.is_empty() {
                 let (query, _) = s.waiting.pop_front().expect("non-empty");
                 let ticket = s.pending.pop_front().expect("non-empty");
                 let Some(payload) = s.retained.get(&ticket).cloned() else {
@@ -279,7 +281,6 @@ impl WorkQueue {
             .callback(move |sample| {
                 let present = sample.kind() == SampleKind::Put;
                 let mut s = on_collector.lock();
-                s.collector_present = present;
                 s.collector_absent_since = (!present).then(Instant::now);
                 if present {
                     tracing::info!("dispatcher: collector present");
