@@ -4,9 +4,9 @@
 //! Per-point columns travel as little-endian byte strings rather than
 //! `repeated` fields: one length-checked copy per column instead of a varint
 //! per value. Everything a stage may have added travels, except the k-NN graph
-//! unless asked for: it is the largest annotation (8 bytes × k per point) and
-//! any stage that needs it after a process edge recomputes it faster than it
-//! crosses the wire.
+//! unless asked for: it is the largest annotation (8 bytes × k per point), and
+//! a `geometry` node after the edge rebuilds it faster than it crosses the wire
+//! (`expand` without one reports the missing graph).
 
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
@@ -356,7 +356,7 @@ fn flat<const N: usize>(field: &str, bytes: &[u8], points: usize) -> Result<Vec<
         .collect())
 }
 
-fn fixed<const N: usize, T: Copy + Default>(field: &str, values: &[T]) -> Result<[T; N]> {
+fn fixed<const N: usize, T: Copy>(field: &str, values: &[T]) -> Result<[T; N]> {
     values.try_into().map_err(|_| {
         Error::Decode(format!(
             "edge frame: field '{field}' has {} values, expected {N}",

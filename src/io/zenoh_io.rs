@@ -248,7 +248,7 @@ pub(crate) const SINK_SPEC: OpSpec = OpSpec {
         EDGE_PARAMS[1],
         ParamSpec { name: "window", kind: ParamKind::Int { min: 1, max: 4096 }, default: Some("16"), doc: "edge = work: frames held until the collector confirms them (the source waits beyond)" },
         ParamSpec { name: "drain_timeout", kind: ParamKind::Float { min: 0.0, max: f64::INFINITY }, default: Some("600.0"), doc: "edge = work: seconds the end of the run waits for the collector to confirm every frame" },
-        ParamSpec { name: "knn", kind: ParamKind::Bool, default: Some("false"), doc: "edge = work | results: carry the k-NN graph (else a later stage recomputes it)" },
+        ParamSpec { name: "knn", kind: ParamKind::Bool, default: Some("false"), doc: "edge = work | results: carry the k-NN graph (else put a `geometry` node after the edge if a later stage needs it)" },
         ParamSpec { name: "encoding", kind: ParamKind::Choice(&["auto", "foxglove", "ros2"]), default: Some("\"auto\""), doc: "auto = ROS 2 CDR for ROS 2 input, Foxglove protobuf otherwise" },
         ParamSpec { name: "congestion", kind: ParamKind::Choice(&["block", "drop"]), default: Some("\"block\""), doc: "block: reliable delivery of large clouds (drop loses them silently under load)" },
         SESSION_PARAMS[0],
