@@ -10,8 +10,8 @@ use std::time::Instant;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use lidarflow::cluster::{expand, ExpandConfig};
+use lidarflow::convert::kitti::read_velodyne;
 use lidarflow::geometry::{surface, Octree};
-use lidarflow::io::kitti::read_velodyne;
 use rayon::prelude::*;
 
 const RUNS: usize = 5;

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use lidarflow::io::kitti::read_velodyne;
+use lidarflow::convert::kitti::read_velodyne;
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::{ClassTable, PointCloud};
 

@@ -1,24 +1,29 @@
 //! lidarflow: a streaming dataflow that parses LiDAR drive logs with almost no labels.
 //!
 //! Frames flow from a source (MCAP file, Zenoh, simulator) through processing
-//! stages to sinks (MCAP, Zenoh, Rerun). The crate is organised one concern per module:
+//! stages to sinks (MCAP, Zenoh, Rerun). The crate is layered, each layer
+//! using only those below it (docs/architecture.md):
 //!
-//! - [`frame`]: the [`Frame`] that travels the pipeline and the shared [`ClassTable`];
-//! - [`io`]: MCAP files and the point-cloud, box and label messages in them;
-//! - [`geometry`]: octree, k-NN graph, normals and curvature;
-//! - [`cluster`]: region expansion, pseudo labels, cluster statistics;
-//! - [`eval`]: purity, pseudo-label quality, confusion and IoU;
-//! - [`dist`]: edges between processes (work queue, workers, collector) over Zenoh;
-//! - [`runtime`]: threads, bounded channels, replicas, metrics, stopping;
-//! - [`pipeline`]: pipeline files (TOML), the operator registry, `--set` overrides;
-//! - [`sim`]: the simulated drive log (scene, ray casting, truth, weak labels);
-//! - [`ops`]: the built-in operators that are not tied to one format;
-//! - [`bench`]: the measured benchmarks behind `lidarflow bench`;
-//! - [`cli`]: the `lidarflow` command line.
+//! 1. the data and the engine: [`frame`] (the [`Frame`] that travels the
+//!    pipeline, the shared [`ClassTable`]), [`runtime`] (threads, bounded
+//!    channels, replicas, metrics, stopping), [`error`];
+//! 2. the library, plain data in and out, knowing nothing of pipelines:
+//!    [`geometry`] (octree, k-NN graph, normals, curvature), [`cluster`]
+//!    (region expansion, pseudo labels, cluster statistics), [`eval`]
+//!    (purity, pseudo-label quality, confusion, IoU), [`sim`] (the simulated
+//!    drive), [`weak_labels`] and [`rng`], the formats in [`io`] (MCAP and the
+//!    messages in it), the data-set converters in [`convert`], and [`dist`]
+//!    (edges between processes over Zenoh);
+//! 3. the operators, [`ops`]: one file each, a parameter spec and the node that
+//!    calls the library, and the registry of them by name;
+//! 4. pipeline files, [`pipeline`]: parsed, checked against the registry, built.
+//!
+//! The `lidarflow` binary (its command line and benchmarks) sits on top.
 
-pub mod bench;
-pub mod cli;
+#![warn(missing_docs)]
+
 pub mod cluster;
+pub mod convert;
 pub mod dist;
 pub mod error;
 pub mod eval;
@@ -27,8 +32,10 @@ pub mod geometry;
 pub mod io;
 pub mod ops;
 pub mod pipeline;
+pub mod rng;
 pub mod runtime;
 pub mod sim;
+pub mod weak_labels;
 
 pub use error::{ConfigError, Error, Result};
 pub use frame::{ClassTable, Frame, PointCloud};

@@ -1,5 +1,9 @@
-//! The `lidarflow` binary; everything lives in the library's `cli` module.
+//! The `lidarflow` binary: the command line and the benchmarks behind
+//! `lidarflow bench`, on top of the library.
+
+mod bench;
+mod cli;
 
 fn main() -> std::process::ExitCode {
-    lidarflow::cli::main()
+    cli::main()
 }

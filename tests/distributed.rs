@@ -13,7 +13,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use lidarflow::io::zenoh_io::open_session;
+use lidarflow::io::zenoh_session::open_session;
 use lidarflow::pipeline::{BuildContext, PipelineFile};
 use lidarflow::RunOptions;
 use zenoh::Wait;

@@ -6,14 +6,14 @@ mod common;
 
 use std::path::Path;
 
-use lidarflow::io::kitti::{convert, read_label2, VeloToRect};
-use lidarflow::io::mcap_source::{McapSource, McapSourceOptions};
-use lidarflow::sim::LabelCount;
-use lidarflow::{ClassTable, Frame, Source, StopHandle};
+use lidarflow::convert::kitti::{convert, read_label2, VeloToRect};
+use lidarflow::io::mcap_reader::{McapReader, ReadOptions};
+use lidarflow::weak_labels::LabelCount;
+use lidarflow::{ClassTable, Frame};
 
 fn read_back(path: &Path) -> Vec<Frame> {
-    let mut source = McapSource::open(path, McapSourceOptions::default()).unwrap();
-    std::iter::from_fn(|| source.next(&StopHandle::new()).unwrap()).collect()
+    let mut source = McapReader::open(path, ReadOptions::default()).unwrap();
+    std::iter::from_fn(|| source.next_frame().unwrap()).collect()
 }
 
 fn write(path: &Path, text: &str) {
@@ -205,7 +205,7 @@ fn bad_input_names_file_and_line() {
     assert!(err.contains("calib/000000.txt: no Tr_velo_to_cam"), "{err}");
     // What was written before the error is a finished log.
     assert!(
-        lidarflow::io::mcap_source::read_summary(&mut std::fs::File::open(root.join("c.mcap")).unwrap())
+        lidarflow::io::mcap_reader::read_summary(&mut std::fs::File::open(root.join("c.mcap")).unwrap())
             .unwrap()
             .is_some()
     );

@@ -8,9 +8,8 @@ use std::path::Path;
 use std::process::Command;
 
 use common::{check_with_python, python_ready, root, shared_data};
-use lidarflow::io::mcap_source::{McapSource, McapSourceOptions};
+use lidarflow::io::mcap_reader::{McapReader, ReadOptions};
 use lidarflow::pipeline::{BuildContext, PipelineFile};
-use lidarflow::{Source, StopHandle};
 
 fn read_bin(path: &Path) -> Vec<[f32; 4]> {
     let bytes = std::fs::read(path).unwrap();
@@ -56,16 +55,16 @@ fn kitti_frames_round_trip_through_replay() {
     assert!(verdict.contains("\"clouds\": 2"), "{verdict}");
 
     // Our reader on our output: the labelled clouds hold every KITTI point, bit for bit.
-    let mut back = McapSource::open(
+    let mut back = McapReader::open(
         &output,
-        McapSourceOptions {
+        ReadOptions {
             topics: vec!["/lidarflow/labels".into()],
             ..Default::default()
         },
     )
     .unwrap();
     for (bin, expected_points) in bins.iter().zip([125_635usize, 121_795]) {
-        let frame = back.next(&StopHandle::new()).unwrap().unwrap();
+        let frame = back.next_frame().unwrap().unwrap();
         let want = read_bin(bin);
         assert_eq!(want.len(), expected_points);
         assert_eq!(frame.len(), expected_points);

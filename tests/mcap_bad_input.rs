@@ -9,13 +9,12 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use lidarflow::io::inspect::inspect;
-use lidarflow::io::mcap_source::{McapSource, McapSourceOptions};
+use lidarflow::io::mcap_reader::{McapReader, ReadOptions};
 use lidarflow::io::packed::PackedField;
 use lidarflow::io::ros::{self, pointcloud2_capacity};
 use lidarflow::io::scalar::Scalar;
 use lidarflow::io::wire::WireWriter;
 use lidarflow::pipeline::{BuildContext, PipelineFile};
-use lidarflow::{Source, StopHandle};
 
 fn f32_field(name: &str, offset: usize) -> PackedField {
     PackedField {
@@ -83,10 +82,10 @@ fn write_log(path: &Path, messages: &[(&str, &str, Vec<u8>)]) {
     w.finish().unwrap();
 }
 
-fn first_error(path: &Path, options: McapSourceOptions) -> String {
-    let mut source = McapSource::open(path, options).unwrap();
+fn first_error(path: &Path, options: ReadOptions) -> String {
+    let mut source = McapReader::open(path, options).unwrap();
     loop {
-        match source.next(&StopHandle::new()) {
+        match source.next_frame() {
             Ok(Some(_)) => continue,
             Ok(None) => panic!("expected an error from {}", path.display()),
             Err(e) => return e.to_string(),
@@ -118,7 +117,7 @@ fn malformed_clouds_name_topic_log_time_and_fault() {
     for (name, payload, fault) in cases {
         let path = dir.path().join(format!("{name}.mcap"));
         write_log(&path, &[("/points", ros::POINTCLOUD2_ROS2, payload)]);
-        let err = first_error(&path, McapSourceOptions::default());
+        let err = first_error(&path, ReadOptions::default());
         assert!(
             err.contains(&format!("{name}.mcap")) && err.contains("topic '/points', log time 100"),
             "{err}"
@@ -132,11 +131,11 @@ fn unknown_schema_on_a_requested_topic_lists_what_we_read() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("camera.mcap");
     write_log(&path, &[("/camera", "sensor_msgs/msg/Image", vec![0, 1, 0, 0])]);
-    let options = McapSourceOptions {
+    let options = ReadOptions {
         topics: vec!["/camera".into()],
         ..Default::default()
     };
-    let err = McapSource::open(&path, options).err().unwrap().to_string();
+    let err = McapReader::open(&path, options).err().unwrap().to_string();
     assert!(err.contains("'/camera' has schema 'sensor_msgs/msg/Image'"), "{err}");
     assert!(
         err.contains("sensor_msgs/msg/PointCloud2 (cdr)") && err.contains("foxglove.PointCloud"),

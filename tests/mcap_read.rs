@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use lidarflow::frame::Ecosystem;
-use lidarflow::io::mcap_source::{McapSource, McapSourceOptions};
-use lidarflow::{Frame, Source, StopHandle};
+use lidarflow::io::mcap_reader::{McapReader, ReadOptions};
+use lidarflow::Frame;
 
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -13,12 +13,11 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-fn read_all(name: &str, options: McapSourceOptions) -> (Vec<Frame>, Option<String>) {
-    let mut source = McapSource::open(&fixture(name), options).unwrap();
-    let stop = StopHandle::new();
+fn read_all(name: &str, options: ReadOptions) -> (Vec<Frame>, Option<String>) {
+    let mut source = McapReader::open(&fixture(name), options).unwrap();
     let mut frames = Vec::new();
     loop {
-        match source.next(&stop) {
+        match source.next_frame() {
             Ok(Some(f)) => frames.push(f),
             Ok(None) => return (frames, None),
             Err(e) => return (frames, Some(e.to_string())),
@@ -67,7 +66,7 @@ fn check_frame(frame: &Frame, want: &serde_json::Value, has_ring: bool) {
 
 #[test]
 fn ros2_organised_cloud_with_padding_nans_and_lz4_chunks() {
-    let (frames, err) = read_all("ros2_pointcloud2.mcap", McapSourceOptions::default());
+    let (frames, err) = read_all("ros2_pointcloud2.mcap", ReadOptions::default());
     assert_eq!(err, None);
     let want = expected("ros2_pointcloud2");
     assert_eq!(frames.len(), want.len());
@@ -96,7 +95,7 @@ fn ros2_organised_cloud_with_padding_nans_and_lz4_chunks() {
 
 #[test]
 fn ros1_cloud_with_float64_x_reflectance_and_zstd_chunks() {
-    let (frames, err) = read_all("ros1_pointcloud2.mcap", McapSourceOptions::default());
+    let (frames, err) = read_all("ros1_pointcloud2.mcap", ReadOptions::default());
     assert_eq!(err, None);
     let want = expected("ros1_pointcloud2");
     assert_eq!(frames.len(), 2);
@@ -108,7 +107,7 @@ fn ros1_cloud_with_float64_x_reflectance_and_zstd_chunks() {
 
 #[test]
 fn foxglove_protobuf_cloud_uses_foxglove_integer_numbering() {
-    let (frames, err) = read_all("foxglove_pointcloud.mcap", McapSourceOptions::default());
+    let (frames, err) = read_all("foxglove_pointcloud.mcap", ReadOptions::default());
     assert_eq!(err, None);
     let want = expected("foxglove_pointcloud");
     assert_eq!(frames.len(), 2);
@@ -122,7 +121,7 @@ fn foxglove_protobuf_cloud_uses_foxglove_integer_numbering() {
 
 #[test]
 fn foxglove_json_cloud_with_base64_data() {
-    let (frames, err) = read_all("foxglove_json.mcap", McapSourceOptions::default());
+    let (frames, err) = read_all("foxglove_json.mcap", ReadOptions::default());
     assert_eq!(err, None);
     let want = expected("foxglove_json");
     for (f, w) in frames.iter().zip(&want) {
@@ -133,7 +132,7 @@ fn foxglove_json_cloud_with_base64_data() {
 
 #[test]
 fn truncated_file_yields_the_intact_frames_then_names_file_and_offset() {
-    let (frames, err) = read_all("truncated.mcap", McapSourceOptions::default());
+    let (frames, err) = read_all("truncated.mcap", ReadOptions::default());
     let want = expected("ros2_pointcloud2");
     assert_eq!(frames.len(), 2, "the two intact chunks are decoded");
     for (f, w) in frames.iter().zip(&want) {
@@ -150,7 +149,7 @@ fn truncated_file_yields_the_intact_frames_then_names_file_and_offset() {
 fn time_bounds_and_topic_selection() {
     let want = expected("ros2_pointcloud2");
     let second = want[1]["stamp_ns"].as_u64().unwrap() + 5_000_000;
-    let options = McapSourceOptions {
+    let options = ReadOptions {
         start: second,
         end: second + 1,
         ..Default::default()
@@ -160,11 +159,11 @@ fn time_bounds_and_topic_selection() {
     assert_eq!(frames.len(), 1);
     check_frame(&frames[0], &want[1], true);
 
-    let missing = McapSourceOptions {
+    let missing = ReadOptions {
         topics: vec!["/nope".into()],
         ..Default::default()
     };
-    let err = McapSource::open(&fixture("ros2_pointcloud2.mcap"), missing)
+    let err = McapReader::open(&fixture("ros2_pointcloud2.mcap"), missing)
         .err()
         .unwrap()
         .to_string();
@@ -176,25 +175,24 @@ fn time_bounds_and_topic_selection() {
 
 #[test]
 fn len_hint_comes_from_the_summary() {
-    let source = McapSource::open(&fixture("ros2_pointcloud2.mcap"), McapSourceOptions::default()).unwrap();
+    let source = McapReader::open(&fixture("ros2_pointcloud2.mcap"), ReadOptions::default()).unwrap();
     assert_eq!(source.len_hint(), Some(3));
-    let source = McapSource::open(&fixture("truncated.mcap"), McapSourceOptions::default()).unwrap();
+    let source = McapReader::open(&fixture("truncated.mcap"), ReadOptions::default()).unwrap();
     assert_eq!(source.len_hint(), None, "a file without summary is streamed");
 }
 
 #[test]
 fn looping_replays_the_file_with_increasing_sequence_numbers() {
-    let mut source = McapSource::open(
+    let mut source = McapReader::open(
         &fixture("ros1_pointcloud2.mcap"),
-        McapSourceOptions {
+        ReadOptions {
             looping: true,
             ..Default::default()
         },
     )
     .unwrap();
-    let stop = StopHandle::new();
     let seqs: Vec<(u64, usize)> = (0..5)
-        .map(|_| source.next(&stop).unwrap().unwrap())
+        .map(|_| source.next_frame().unwrap().unwrap())
         .map(|f| (f.seq, f.passthrough.len()))
         .collect();
     assert_eq!(

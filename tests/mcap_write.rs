@@ -8,10 +8,11 @@ use std::sync::Arc;
 
 use common::{check_with_python, fixture, python_ready, root};
 use lidarflow::frame::{Annotations, Box3, ClassTable, InputLayout};
-use lidarflow::io::mcap_sink::{McapSink, McapSinkOptions, OutputEncoding};
-use lidarflow::io::mcap_source::{read_summary, McapSource, McapSourceOptions};
+use lidarflow::io::mcap_reader::{read_summary, McapReader, ReadOptions};
+use lidarflow::io::output_log::{OutputEncoding, OutputLog, OutputLogOptions};
+use lidarflow::ops::McapSource;
 use lidarflow::pipeline::{BuildContext, PipelineFile};
-use lidarflow::{Error, Frame, Operator, PointCloud, Result, Sink, Source, StopHandle};
+use lidarflow::{Error, Frame, Operator, PointCloud, Result};
 
 fn replay(input: &Path, output: &Path, sets: &[&str]) -> lidarflow::RunReport {
     let mut file = PipelineFile::load(&root().join("pipelines/replay.toml")).unwrap();
@@ -130,9 +131,9 @@ fn labels_and_boxes_decode_to_exact_values_in_both_encodings() {
         ),
     ] {
         let out = dir.path().join(format!("{labels_schema}.mcap").replace('/', "_"));
-        let mut sink = McapSink::create(
+        let mut sink = OutputLog::create(
             &out,
-            McapSinkOptions {
+            OutputLogOptions {
                 encoding,
                 ..Default::default()
             },
@@ -143,21 +144,21 @@ fn labels_and_boxes_decode_to_exact_values_in_both_encodings() {
         sink.finish().unwrap();
 
         // Our own source reads our labels back into the annotations, aligned with the working points.
-        let mut own = McapSource::open(&out, McapSourceOptions::default()).unwrap();
-        let err = own.next(&StopHandle::new()).unwrap_err().to_string();
+        let mut own = McapReader::open(&out, ReadOptions::default()).unwrap();
+        let err = own.next_frame().unwrap_err().to_string();
         assert!(
             err.contains("no messages on any point-cloud topic"),
             "our output is not input by default: {err}"
         );
-        let mut back = McapSource::open(
+        let mut back = McapReader::open(
             &out,
-            McapSourceOptions {
+            ReadOptions {
                 topics: vec!["/lidarflow/labels".into()],
                 ..Default::default()
             },
         )
         .unwrap();
-        let read = back.next(&StopHandle::new()).unwrap().unwrap();
+        let read = back.next_frame().unwrap().unwrap();
         assert_eq!(read.points, frame.points);
         assert_eq!(read.layout.kept, frame.layout.kept);
 
@@ -212,13 +213,16 @@ fn output_is_finished_when_a_stage_fails() {
     let mut p = lidarflow::Pipeline::new("fails");
     p.source(
         "source",
-        McapSource::open(&fixture("ros2_pointcloud2.mcap"), McapSourceOptions::default()).unwrap(),
+        McapSource::new(
+            McapReader::open(&fixture("ros2_pointcloud2.mcap"), ReadOptions::default()).unwrap(),
+            0.0,
+        ),
     );
     p.operator("stage", "source", || Ok(FailSecond));
     p.sink(
         "sink",
         "stage",
-        McapSink::create(&out, McapSinkOptions::default(), Arc::new(ClassTable::default())).unwrap(),
+        OutputLog::create(&out, OutputLogOptions::default(), Arc::new(ClassTable::default())).unwrap(),
     );
     let report = p.run(&Default::default()).unwrap();
     let message = report.error.unwrap().to_string();
@@ -228,16 +232,16 @@ fn output_is_finished_when_a_stage_fails() {
         "the file is finished"
     );
     // Frame 0 was written before the failure; frame 2 may have been in flight and drained; frame 1 is absent.
-    let mut back = McapSource::open(
+    let mut back = McapReader::open(
         &out,
-        McapSourceOptions {
+        ReadOptions {
             topics: vec!["/lidarflow/labels".into()],
             ..Default::default()
         },
     )
     .unwrap();
     let mut stamps = Vec::new();
-    while let Some(f) = back.next(&StopHandle::new()).unwrap() {
+    while let Some(f) = back.next_frame().unwrap() {
         stamps.push(f.stamp_ns);
     }
     let base = 1_700_000_000_000_000_000u64;

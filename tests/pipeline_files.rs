@@ -222,6 +222,89 @@ fn committed_json_schema_matches_the_registry() {
         .iter()
         .map(|n| n["title"].as_str().unwrap())
         .collect();
-    let registered: Vec<&str> = lidarflow::pipeline::registry().iter().map(|s| s.name).collect();
+    let registered: Vec<&str> = lidarflow::ops::registry().iter().map(|s| s.name).collect();
     assert_eq!(ops, registered);
+}
+
+/// A node of the old form (before 0.2): `op` with the `edge` switch and keys
+/// that only some of its values used.
+#[cfg(feature = "zenoh")]
+fn old_form(op: &str, edge: &str, extra: &str) -> String {
+    format!("[[node]]\nid = \"source\"\nop = \"bench-source\"\n\n[[node]]\nid = \"mid\"\nop = \"{op}\"\nedge = \"{edge}\"\njob = \"j\"\n{extra}\n")
+}
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn the_old_edge_switch_builds_the_operators_it_became() {
+    let cases = [
+        ("zenoh-sink", "work", "window = 3\nprefix = \"x/\"", "work-queue"),
+        ("zenoh-sink", "results", "congestion = \"drop\"", "result-sink"),
+        ("zenoh-source", "work", "key = \"k\"", "worker-source"),
+        ("zenoh-source", "results", "redo_after = 2.0", "collector"),
+    ];
+    for (op, edge, extra, now) in cases {
+        let mut text = old_form(op, edge, extra);
+        let sink_side = op == "zenoh-sink";
+        if sink_side {
+            text = text.replace("id = \"mid\"", "id = \"mid\"\ninputs = [\"source\"]");
+        } else {
+            // A source of its own: drop the bench source and feed a sink.
+            text = text.replace("[[node]]\nid = \"source\"\nop = \"bench-source\"\n\n", "")
+                + "\n[[node]]\nid = \"sink\"\nop = \"null-sink\"\ninputs = [\"mid\"]\n";
+        }
+        let file = PipelineFile::parse(&text, "old.toml").unwrap();
+        let resolved = file.resolve().unwrap_or_else(|e| panic!("{op} edge={edge}: {e}"));
+        let node = resolved.nodes.iter().find(|n| n.id == "mid").unwrap();
+        assert_eq!(node.spec.name, now, "{op} with edge = {edge}");
+        assert_eq!(node.params.str("job"), "j");
+    }
+    // The parameters keep their meaning under the new name.
+    let file = PipelineFile::parse(
+        &old_form("zenoh-sink", "work", "window = 3").replace("id = \"mid\"", "id = \"mid\"\ninputs = [\"source\"]"),
+        "old.toml",
+    )
+    .unwrap();
+    let resolved = file.resolve().unwrap();
+    assert_eq!(resolved.nodes[1].params.int("window"), 3);
+}
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn the_new_operators_refuse_keys_of_the_old_form() {
+    let text = "[[node]]\nid = \"source\"\nop = \"collector\"\nedge = \"results\"\n\n[[node]]\nid = \"sink\"\nop = \"null-sink\"\ninputs = [\"source\"]\n";
+    let e = PipelineFile::parse(text, "new.toml")
+        .unwrap()
+        .resolve()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("source.edge") && e.contains("unknown key"), "{e}");
+    // And the live zenoh-source no longer knows the edge parameters.
+    let text = "[[node]]\nid = \"source\"\nop = \"zenoh-source\"\nkey = \"k\"\nwindow = 3\n\n[[node]]\nid = \"sink\"\nop = \"null-sink\"\ninputs = [\"source\"]\n";
+    let e = PipelineFile::parse(text, "new.toml")
+        .unwrap()
+        .resolve()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("source.window") && e.contains("unknown key"), "{e}");
+}
+
+#[test]
+fn optional_parameters_stay_unset_until_given() {
+    let text = "[[node]]\nid = \"source\"\nop = \"bench-source\"\n\n[[node]]\nid = \"expand\"\nop = \"expand\"\ninputs = [\"source\"]\nangle_deg = 5.0\n\n[[node]]\nid = \"sink\"\nop = \"null-sink\"\ninputs = [\"expand\"]\n";
+    let resolved = PipelineFile::parse(text, "t.toml").unwrap().resolve().unwrap();
+    let p = &resolved.nodes[1].params;
+    assert_eq!(p.optional_float("angle_deg"), Some(5.0));
+    assert_eq!(p.optional_float("curvature"), None);
+    assert_eq!(p.optional_int("k"), None);
+    // 0 no longer stands for "the profile's": it is out of range.
+    let zero = text.replace("angle_deg = 5.0", "k = 0");
+    let e = PipelineFile::parse(&zero, "t.toml")
+        .unwrap()
+        .resolve()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("expand.k") && e.contains("out of range"), "{e}");
 }

@@ -5,9 +5,11 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use lidarflow::io::drive_log::DriveLogWriter;
-use lidarflow::io::mcap_source::{McapSource, McapSourceOptions};
-use lidarflow::sim::{LabelCount, SimConfig, SimSource, Simulator};
-use lidarflow::{ClassTable, Frame, Pipeline, Source, StopHandle};
+use lidarflow::io::mcap_reader::{McapReader, ReadOptions};
+use lidarflow::ops::SimSource;
+use lidarflow::sim::{SimConfig, Simulator};
+use lidarflow::weak_labels::LabelCount;
+use lidarflow::{ClassTable, Frame, Pipeline};
 
 fn simulate_to(path: &std::path::Path, seed: u64, frames: u64) {
     let classes = Arc::new(ClassTable::default());
@@ -194,10 +196,10 @@ fn the_log_reads_back_into_the_same_frames() {
     let path = dir.path().join("drive.mcap");
     simulate_to(&path, 4, 2);
     let (direct, _) = frames(4, 2);
-    let mut source = McapSource::open(&path, McapSourceOptions::default()).unwrap();
+    let mut source = McapReader::open(&path, ReadOptions::default()).unwrap();
     assert_eq!(source.len_hint(), Some(2), "truth clouds are not counted as input");
     for want in &direct {
-        let got = source.next(&StopHandle::new()).unwrap().unwrap();
+        let got = source.next_frame().unwrap().unwrap();
         assert_eq!(got.topic, "/sim/velo/pointcloud");
         assert_eq!(got.points, want.points);
         assert_eq!(
@@ -216,5 +218,5 @@ fn the_log_reads_back_into_the_same_frames() {
             assert!((g.yaw - w.yaw).abs() < 1e-6);
         }
     }
-    assert!(source.next(&StopHandle::new()).unwrap().is_none());
+    assert!(source.next_frame().unwrap().is_none());
 }

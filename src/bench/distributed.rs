@@ -10,9 +10,9 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use super::free_loopback_port;
-use crate::error::{Error, Result};
-use crate::pipeline::{BuildContext, PipelineFile};
-use crate::runtime::RunOptions;
+use lidarflow::error::{Error, Result};
+use lidarflow::pipeline::{BuildContext, PipelineFile};
+use lidarflow::runtime::RunOptions;
 
 const PARTS: [(&str, &str); 4] = [
     ("source", include_str!("../../pipelines/distributed/source.toml")),

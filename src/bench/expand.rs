@@ -5,12 +5,13 @@
 use std::time::Instant;
 
 use super::median;
-use crate::cluster::{expand, ExpandConfig};
-use crate::error::Result;
-use crate::eval::{pseudo_label_quality, purity};
-use crate::frame::{ClassTable, Frame};
-use crate::geometry::{annotate, GeometryConfig};
-use crate::sim::{LabelCount, SimConfig, Simulator};
+use lidarflow::cluster::{expand, ExpandConfig};
+use lidarflow::error::Result;
+use lidarflow::eval::{pseudo_label_quality, purity};
+use lidarflow::frame::{ClassTable, Frame};
+use lidarflow::geometry::{annotate, GeometryConfig};
+use lidarflow::sim::{SimConfig, Simulator};
+use lidarflow::weak_labels::LabelCount;
 
 /// Figures of one configuration over a set of frames.
 #[derive(Debug, Clone, Copy, Default)]

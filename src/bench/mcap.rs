@@ -16,18 +16,20 @@ use mcap::{Compression, WriteOptions};
 use prost::Message as _;
 
 use super::median;
-use crate::error::{Error, Result};
-use crate::frame::{ClassTable, Frame, PointCloud};
-use crate::io::cloud::CloudFormat;
-use crate::io::kitti::read_velodyne;
-use crate::io::mcap_sink::{encode_labels, McapSink, McapSinkOptions};
-use crate::io::mcap_source::{McapSource, McapSourceOptions};
-use crate::io::packed::PackedField;
-use crate::io::scalar::Scalar;
-use crate::io::wire::WireWriter;
-use crate::io::{foxglove, ros};
-use crate::ops::synthetic_cloud;
-use crate::runtime::{Pipeline, RunOptions};
+use lidarflow::convert::kitti::read_velodyne;
+use lidarflow::error::{Error, Result};
+use lidarflow::frame::{ClassTable, Frame, PointCloud};
+use lidarflow::io::cloud::CloudFormat;
+use lidarflow::io::labelled::encode_labels;
+use lidarflow::io::mcap_reader::{McapReader, ReadOptions};
+use lidarflow::io::output_log::{OutputLog, OutputLogOptions};
+use lidarflow::io::packed::PackedField;
+use lidarflow::io::scalar::Scalar;
+use lidarflow::io::wire::WireWriter;
+use lidarflow::io::{foxglove, ros};
+use lidarflow::ops::synthetic_cloud;
+use lidarflow::ops::McapSource;
+use lidarflow::runtime::{Pipeline, RunOptions};
 
 /// Settings of the MCAP benchmark.
 #[derive(Debug, Clone)]
@@ -166,15 +168,18 @@ fn plain_copy(input: &Path, output: &Path, compression: Option<Compression>) -> 
 
 fn replay(input: &Path, output: &Path, compression: Option<Compression>) -> Result<()> {
     let mut p = Pipeline::new("bench-replay");
-    p.source("source", McapSource::open(input, McapSourceOptions::default())?);
-    let options = McapSinkOptions {
+    p.source(
+        "source",
+        McapSource::new(McapReader::open(input, ReadOptions::default())?, 0.0),
+    );
+    let options = OutputLogOptions {
         compression,
         ..Default::default()
     };
     p.sink(
         "sink",
         "source",
-        McapSink::create(output, options, Arc::new(ClassTable::default()))?,
+        OutputLog::create(output, options, Arc::new(ClassTable::default()))?,
     );
     p.run(&RunOptions::default())?.into_result().map(|_| ())
 }

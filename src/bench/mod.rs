@@ -31,9 +31,9 @@ pub fn median(mut xs: Vec<f64>) -> f64 {
 }
 
 /// A free TCP port on 127.0.0.1 (bound, then released for the benchmark's sessions).
-pub fn free_loopback_port() -> crate::Result<u16> {
+pub fn free_loopback_port() -> lidarflow::Result<u16> {
     std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
-        .map_err(|e| crate::Error::msg(format!("no free loopback port: {e}")))
+        .map_err(|e| lidarflow::Error::msg(format!("no free loopback port: {e}")))
 }

@@ -11,10 +11,10 @@ use std::time::Instant;
 use crossbeam_channel::{Receiver, Sender};
 
 use super::{median, process_cpu_time};
-use crate::error::Result;
-use crate::frame::Frame;
-use crate::ops::{synthetic_cloud, Identity};
-use crate::runtime::{Operator, Pipeline, RunOptions, Sink, Source, StopHandle};
+use lidarflow::error::Result;
+use lidarflow::frame::Frame;
+use lidarflow::ops::{synthetic_cloud, Identity};
+use lidarflow::runtime::{Operator, Pipeline, RunOptions, Sink, Source, StopHandle};
 
 /// Settings of the runtime benchmark.
 #[derive(Debug, Clone, Copy)]

@@ -4,9 +4,9 @@
 use std::time::Instant;
 
 use super::median;
-use crate::error::{Error, Result};
-use crate::frame::ClassTable;
-use crate::sim::{SimConfig, Simulator};
+use lidarflow::error::{Error, Result};
+use lidarflow::frame::ClassTable;
+use lidarflow::sim::{SimConfig, Simulator};
 
 /// Run the benchmark over `frames` frames; returns the report text.
 pub fn run(frames: u64) -> Result<String> {

@@ -9,13 +9,13 @@ use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
 use super::median;
-use crate::dist::codec::{self, EncodeOptions};
-use crate::error::{Error, Result};
-use crate::frame::Frame;
-use crate::io::cloud::CloudFormat;
-use crate::io::mcap_sink::encode_labels;
-use crate::io::packed::LABELLED_POINT_STEP;
-use crate::io::zenoh_io::open_session;
+use lidarflow::dist::codec::{self, EncodeOptions};
+use lidarflow::error::{Error, Result};
+use lidarflow::frame::Frame;
+use lidarflow::io::cloud::CloudFormat;
+use lidarflow::io::labelled::encode_labels;
+use lidarflow::io::packed::LABELLED_POINT_STEP;
+use lidarflow::io::zenoh_session::open_session;
 
 /// A peer session on loopback, listening on and/or connecting to `port`.
 fn session(listen: Option<u16>, connect: Option<u16>) -> Result<zenoh::Session> {
@@ -110,8 +110,8 @@ pub fn run(frame: Frame, runs: usize) -> Result<String> {
     }
     // What crosses an edge between processes: the whole processed frame.
     let mut processed = frame.clone();
-    crate::geometry::annotate(&mut processed, crate::geometry::GeometryConfig::default());
-    crate::cluster::annotate(&mut processed, crate::cluster::ExpandConfig::OUTDOOR)?;
+    lidarflow::geometry::annotate(&mut processed, lidarflow::geometry::GeometryConfig::default());
+    lidarflow::cluster::annotate(&mut processed, lidarflow::cluster::ExpandConfig::OUTDOOR)?;
     let edge_bytes = codec::encode(&processed, 0, EncodeOptions::default()).len();
     let (edge50, edge99, edge_points) = hop(
         &a,

@@ -7,9 +7,9 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use crate::bench;
-use crate::error::{Error, Result};
-use crate::pipeline::{self, BuildContext};
-use crate::runtime::{RunOptions, StopHandle};
+use lidarflow::error::{Error, Result};
+use lidarflow::pipeline::{self, BuildContext};
+use lidarflow::runtime::{RunOptions, StopHandle};
 
 /// Streaming LiDAR segmentation and detection from weak labels, over MCAP, Zenoh and Rerun.
 #[derive(Debug, Parser)]
@@ -244,20 +244,20 @@ fn execute(command: Command) -> Result<ExitCode> {
             labels_per_frame,
             sensor,
         } => {
-            let classes = std::sync::Arc::new(crate::ClassTable::default());
-            let config = crate::sim::SimConfig {
+            let classes = std::sync::Arc::new(lidarflow::ClassTable::default());
+            let config = lidarflow::sim::SimConfig {
                 seed,
                 frames: frames.max(1),
-                sensor: crate::sim::Sensor::preset(&sensor).expect("clap checked the preset"),
-                labels: crate::sim::LabelCount::parse(&labels_per_frame)?,
+                sensor: lidarflow::sim::Sensor::preset(&sensor).expect("clap checked the preset"),
+                labels: lidarflow::weak_labels::LabelCount::parse(&labels_per_frame)?,
                 ..Default::default()
             };
-            let mut pipeline = crate::Pipeline::new("simulate");
-            pipeline.source("source", crate::sim::SimSource::new(config, &classes, 0.0));
+            let mut pipeline = lidarflow::Pipeline::new("simulate");
+            pipeline.source("source", lidarflow::ops::SimSource::new(config, &classes, 0.0));
             pipeline.sink(
                 "sink",
                 "source",
-                crate::io::drive_log::DriveLogWriter::create(&out, "/sim", classes)?,
+                lidarflow::io::drive_log::DriveLogWriter::create(&out, "/sim", classes)?,
             );
             finish_run(pipeline, None, true)
         }
@@ -270,8 +270,8 @@ fn execute(command: Command) -> Result<ExitCode> {
                     seed,
                 },
         } => {
-            let labels = crate::sim::LabelCount::parse(&labels_per_frame)?;
-            let report = crate::io::kitti::convert(&dir, &out, labels, seed)?;
+            let labels = lidarflow::weak_labels::LabelCount::parse(&labels_per_frame)?;
+            let report = lidarflow::convert::kitti::convert(&dir, &out, labels, seed)?;
             println!(
                 "wrote {}: {} frames ({} with boxes, {} with point labels, {} warnings)",
                 out.display(),
@@ -283,17 +283,17 @@ fn execute(command: Command) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Inspect { file } => {
-            print!("{}", crate::io::inspect::inspect(&file)?);
+            print!("{}", lidarflow::io::inspect::inspect(&file)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench { what } => match what {
             #[cfg(feature = "zenoh")]
             BenchCommand::Zenoh { kitti, runs } => {
                 let cloud = match kitti {
-                    Some(p) => crate::io::kitti::read_velodyne(&p)?,
-                    None => crate::ops::synthetic_cloud(125_635, 7),
+                    Some(p) => lidarflow::convert::kitti::read_velodyne(&p)?,
+                    None => lidarflow::ops::synthetic_cloud(125_635, 7),
                 };
-                let frame = crate::Frame::new(0, 0, "velo_link", cloud);
+                let frame = lidarflow::Frame::new(0, 0, "velo_link", cloud);
                 print!("{}", bench::zenoh::run(frame, runs.max(1))?);
                 Ok(ExitCode::SUCCESS)
             }
@@ -369,7 +369,7 @@ fn run(path: &std::path::Path, sets: &[String], metrics: Option<PathBuf>, progre
 }
 
 /// Run a built pipeline with Ctrl-C handling, print its metrics and outputs.
-fn finish_run(pipeline: crate::Pipeline, metrics: Option<PathBuf>, progress: bool) -> Result<ExitCode> {
+fn finish_run(pipeline: lidarflow::Pipeline, metrics: Option<PathBuf>, progress: bool) -> Result<ExitCode> {
     let stop = StopHandle::new();
     stop.stop_on_signals()?;
     let options = RunOptions {

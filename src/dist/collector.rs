@@ -1,5 +1,5 @@
-//! The collector: the source end of a results edge (`zenoh-source`,
-//! `edge = "results"`). It restores the dispatcher's order, drops duplicates,
+//! The collector: the source end of a results edge (the `collector`
+//! operator). It restores the dispatcher's order, drops duplicates,
 //! and has frames processed again when the worker holding them dies or when
 //! one is overdue.
 

@@ -1,4 +1,4 @@
-//! The dispatcher: the sink end of a work edge (`zenoh-sink`, `edge = "work"`).
+//! The dispatcher: the sink end of a work edge (the `work-queue` operator).
 //!
 //! Frames wait in a bounded window until the collector reports them written;
 //! workers long-poll `J/work` and each query is answered with the next frame

@@ -1,15 +1,14 @@
-//! Pipelines split across processes: a `zenoh-sink`/`zenoh-source` pair with
-//! `edge` set is an edge between processes.
+//! Pipelines split across processes: the `work-queue` → `worker-source` and
+//! `result-sink` → `collector` operator pairs are edges between processes.
 //!
 //! One job has three kinds of process, all ordinary lidarflow pipelines:
 //!
-//! - the **dispatcher** (a `zenoh-sink` with `edge = "work"`, at the end of
+//! - the **dispatcher** (`work-queue`, at the end of
 //!   the source process) holds frames in a bounded window and hands them out
 //!   through a queryable work queue;
-//! - **workers** (a `zenoh-source` with `edge = "work"` at the front, a
-//!   `zenoh-sink` with `edge = "results"` at the back) pull one frame at a
+//! - **workers** (`worker-source` at the front, `result-sink` at the back) pull one frame at a
 //!   time, process it and publish the result;
-//! - the **collector** (a `zenoh-source` with `edge = "results"`) restores the
+//! - the **collector** (`collector`) restores the
 //!   dispatcher's order and feeds its own sinks (an MCAP file).
 //!
 //! Why a work queue rather than a partition of sequence numbers: a worker asks

@@ -1,6 +1,6 @@
 //! The worker's two ends: [`WorkSource`] takes frames from the work queue
-//! (`zenoh-source`, `edge = "work"`), [`ResultPublisher`] hands processed
-//! frames to the collector (`zenoh-sink`, `edge = "results"`).
+//! (the `worker-source` operator), [`ResultPublisher`] hands processed
+//! frames to the collector (the `result-sink` operator).
 
 use std::time::{Duration, Instant};
 

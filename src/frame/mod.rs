@@ -6,10 +6,12 @@
 //! sinks shares one frame behind an `Arc`.
 
 mod classes;
+mod recorded;
 
 use std::borrow::Cow;
 
 pub use classes::{ClassInfo, ClassTable, UNLABELLED};
+pub use recorded::{RecordedChannel, RecordedMessage, RecordedSchema};
 
 /// Point columns of one sweep. Every column has the same length.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -292,7 +294,7 @@ pub struct Frame {
     pub annotations: Annotations,
     /// Recorded messages carried to the sinks unchanged (the input log's other
     /// channels, the cloud itself), so an output log can contain its input.
-    pub passthrough: Vec<mcap::Message<'static>>,
+    pub passthrough: Vec<RecordedMessage>,
 }
 
 impl Frame {

@@ -1,6 +1,6 @@
 //! Drive logs: a LiDAR cloud per frame with its ground truth, weak labels and
 //! ego pose, as the simulator and the KITTI converter write them and
-//! `mcap-source` reads them back.
+//! [`McapReader`](super::mcap_reader::McapReader) reads them back.
 //!
 //! Topics under a prefix (`/sim`, `/kitti`): `{prefix}/velo/pointcloud`
 //! (PointCloud2, cdr), `{prefix}/truth/labels` (the MCAP sink's labelled layout
@@ -8,22 +8,20 @@
 //! `{prefix}/truth/ignore` (foxglove.SceneUpdate), `{prefix}/weak_labels`
 //! (`lidarflow.WeakLabels`, json) and `/tf` (foxglove.FrameTransform).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use prost::Message as _;
 
 use super::foxglove::{self, FrameTransform, Quaternion, Timestamp, Vector3};
+use super::labelled::{encode_boxes, BOXES_FOXGLOVE, LABELS_ROS2};
 use super::mcap_out::{McapOut, Schema};
-use super::mcap_sink::{BOXES_FOXGLOVE, LABELS_ROS2};
 use super::packed::{encode_labelled, labelled_fields, LabelSource, PackedField, LABELLED_POINT_STEP};
 use super::ros;
 use super::scalar::Scalar;
 use super::wire::WireWriter;
 use crate::error::Result;
 use crate::frame::{ClassTable, Frame};
-use crate::pipeline::{OpSpec, ParamKind, ParamSpec};
-use crate::runtime::{NodeBody, Role, Sink};
 
 /// Schema name of weak-label messages.
 pub const WEAK_LABELS: &str = "lidarflow.WeakLabels";
@@ -38,18 +36,6 @@ const TRANSFORM: Schema = Schema {
     encoding: "protobuf",
     data: foxglove::FRAME_TRANSFORM_DESCRIPTOR,
     message_encoding: "protobuf",
-};
-
-pub(super) const SPEC: OpSpec = OpSpec {
-    name: "drive-log-sink",
-    role: Role::Sink,
-    summary: "Records frames as a drive log: the cloud, its ground truth (labels, boxes, ignore regions), weak labels and ego pose (what `lidarflow simulate` writes).",
-    params: &[
-        ParamSpec { name: "path", kind: ParamKind::Path, default: None, doc: "the output MCAP file" },
-        ParamSpec { name: "prefix", kind: ParamKind::Str, default: Some("\"/sim\""), doc: "topic prefix (/sim, /kitti)" },
-    ],
-    replicable: false,
-    build: |p, ctx| Ok(NodeBody::Sink(Box::new(DriveLogWriter::create(&p.path("path"), p.str("prefix"), ctx.classes.clone())?))),
 };
 
 /// Writes drive logs; see the module docs.
@@ -119,8 +105,9 @@ impl DriveLogWriter {
     }
 }
 
-impl Sink for DriveLogWriter {
-    fn write(&mut self, frame: &Frame) -> Result<()> {
+impl DriveLogWriter {
+    /// Record one frame: the cloud, its truth, weak labels and ego pose.
+    pub fn write(&mut self, frame: &Frame) -> Result<()> {
         let (seq, t) = (frame.seq as u32, frame.log_time_ns);
         let prefix = self.prefix.clone();
         let cloud = Self::cloud_message(frame);
@@ -151,15 +138,13 @@ impl Sink for DriveLogWriter {
                 .out
                 .channel(&format!("{prefix}/truth/labels"), LABELS_ROS2, Some("truth-labels"))?;
             self.out.write(id, seq, t, t, &data)?;
-            let boxes =
-                foxglove::scene_update(frame.stamp_ns, &frame.frame_id, &truth.boxes, &self.classes).encode_to_vec();
+            let boxes = encode_boxes(frame, &truth.boxes, &self.classes, false);
             let id = self
                 .out
                 .channel(&format!("{prefix}/truth/boxes"), BOXES_FOXGLOVE, Some("truth-boxes"))?;
             self.out.write(id, seq, t, t, &boxes)?;
             if !truth.ignore.is_empty() {
-                let ignore = foxglove::scene_update(frame.stamp_ns, &frame.frame_id, &truth.ignore, &self.classes)
-                    .encode_to_vec();
+                let ignore = encode_boxes(frame, &truth.ignore, &self.classes, false);
                 let id = self
                     .out
                     .channel(&format!("{prefix}/truth/ignore"), BOXES_FOXGLOVE, Some("truth-ignore"))?;
@@ -203,13 +188,15 @@ impl Sink for DriveLogWriter {
         Ok(())
     }
 
-    fn finish(&mut self) -> Result<()> {
+    /// Write the summary and close the file; later calls do nothing.
+    pub fn finish(&mut self) -> Result<()> {
         self.out.finish()?;
         tracing::info!("{}: finished, {} frames", self.out.path().display(), self.frames);
         Ok(())
     }
 
-    fn outputs(&self) -> Vec<PathBuf> {
-        vec![self.out.path().to_path_buf()]
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        self.out.path()
     }
 }

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions, Writer};
 
-use super::mcap_source::ROLE_KEY;
+use super::mcap_reader::ROLE_KEY;
 use crate::error::{Error, Result};
 
 /// A schema and message encoding lidarflow writes.

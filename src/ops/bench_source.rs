@@ -2,9 +2,9 @@
 
 use std::time::{Duration, Instant};
 
+use super::{OpSpec, ParamDefault, ParamKind, ParamSpec};
 use crate::error::Result;
 use crate::frame::{Frame, PointCloud};
-use crate::pipeline::{OpSpec, ParamKind, ParamSpec};
 use crate::runtime::{NodeBody, Role, Source, StopHandle};
 
 pub(super) const SPEC: OpSpec = OpSpec {
@@ -12,10 +12,10 @@ pub(super) const SPEC: OpSpec = OpSpec {
     role: Role::Source,
     summary: "Emits synthetic frames of a fixed size (deterministic pseudo-random points), for exercising and benchmarking pipelines.",
     params: &[
-        ParamSpec { name: "frames", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: Some("100"), doc: "frames to emit; 0 = until stopped" },
-        ParamSpec { name: "points", kind: ParamKind::Int { min: 0, max: 100_000_000 }, default: Some("125000"), doc: "points per frame" },
-        ParamSpec { name: "seed", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: Some("0"), doc: "seed of the point generator" },
-        ParamSpec { name: "rate_hz", kind: ParamKind::Float { min: 0.0, max: f64::INFINITY }, default: Some("0.0"), doc: "frames per second; 0 = as fast as possible" },
+        ParamSpec { name: "frames", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: ParamDefault::Value("100"), doc: "frames to emit; 0 = until stopped" },
+        ParamSpec { name: "points", kind: ParamKind::Int { min: 0, max: 100_000_000 }, default: ParamDefault::Value("125000"), doc: "points per frame" },
+        ParamSpec { name: "seed", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: ParamDefault::Value("0"), doc: "seed of the point generator" },
+        ParamSpec { name: "rate_hz", kind: ParamKind::Float { min: 0.0, max: f64::INFINITY }, default: ParamDefault::Value("0.0"), doc: "frames per second; 0 = as fast as possible" },
     ],
     replicable: false,
     build: |p, _| {

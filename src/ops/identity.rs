@@ -1,8 +1,8 @@
 //! `identity`: passes frames through unchanged.
 
+use super::OpSpec;
 use crate::error::Result;
 use crate::frame::Frame;
-use crate::pipeline::OpSpec;
 use crate::runtime::{NodeBody, Operator, Role};
 
 pub(super) const SPEC: OpSpec = OpSpec {

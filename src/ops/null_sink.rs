@@ -1,8 +1,8 @@
 //! `null-sink`: consumes frames and counts them.
 
+use super::OpSpec;
 use crate::error::Result;
 use crate::frame::Frame;
-use crate::pipeline::OpSpec;
 use crate::runtime::{NodeBody, Role, Sink};
 
 pub(super) const SPEC: OpSpec = OpSpec {

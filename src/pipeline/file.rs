@@ -1,4 +1,5 @@
-//! Pipeline files: strict TOML with every error located by file, line and key.
+//! Pipeline files parsed: strict TOML with every setting located by file and
+//! line (or `--set` argument), so every later error can say where it came from.
 //!
 //! ```toml
 //! [pipeline]
@@ -16,74 +17,16 @@
 //! inputs = ["source"]
 //! ```
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use toml::de::{DeTable, DeValue};
 
-use super::registry::{find_op, registry, BuildContext, OpSpec, ParamKind, Params, Value};
 use crate::error::{ConfigError, Error, Result};
-use crate::runtime::{check_graph, GraphNode, NodeConfig, OnError, Pipeline, Policy};
-
-/// Keys every node accepts, whatever its operator.
-pub const NODE_KEYS: &[(&str, ParamKind, &str)] = &[
-    (
-        "id",
-        ParamKind::Str,
-        "unique node name; `source` and `sink` are the pipeline's ends by convention",
-    ),
-    ("op", ParamKind::Str, "operator name (see `lidarflow ops`)"),
-    (
-        "inputs",
-        ParamKind::StrList,
-        "the node feeding this one (exactly one, none for sources)",
-    ),
-    (
-        "queue",
-        ParamKind::Int { min: 1, max: 4096 },
-        "capacity of the input edge, frames (default 4)",
-    ),
-    (
-        "policy",
-        ParamKind::Choice(&["block", "drop-oldest"]),
-        "what a full input edge does (default block)",
-    ),
-    (
-        "replicas",
-        ParamKind::Int { min: 1, max: 256 },
-        "parallel instances of a stateless operator (default 1)",
-    ),
-    (
-        "on_error",
-        ParamKind::Choice(&["stop", "skip"]),
-        "stop the pipeline on a failed frame, or skip it (default stop)",
-    ),
-];
-
-/// Keys of the `[pipeline]` table.
-pub const PIPELINE_KEYS: &[(&str, ParamKind, &str)] = &[
-    ("name", ParamKind::Str, "pipeline name, shown in logs"),
-    ("description", ParamKind::Str, "free text"),
-    (
-        "queue",
-        ParamKind::Int { min: 1, max: 4096 },
-        "default input queue capacity for every node",
-    ),
-    (
-        "policy",
-        ParamKind::Choice(&["block", "drop-oldest"]),
-        "default edge policy for every node",
-    ),
-    (
-        "on_error",
-        ParamKind::Choice(&["stop", "skip"]),
-        "default error policy for every node",
-    ),
-];
+use crate::ops::{ParamKind, Value};
 
 /// Where a setting came from.
 #[derive(Debug, Clone, PartialEq)]
-enum At {
+pub(super) enum At {
     /// A line of the file.
     Line(usize),
     /// A `--set` argument.
@@ -91,7 +34,7 @@ enum At {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-enum Raw {
+pub(super) enum Raw {
     /// Parsed from the file.
     Parsed(Value),
     /// Text from `--set`, typed once the operator's spec is known.
@@ -99,20 +42,20 @@ enum Raw {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-struct Entry {
-    key: String,
-    at: At,
-    value: Raw,
+pub(super) struct Entry {
+    pub(super) key: String,
+    pub(super) at: At,
+    pub(super) value: Raw,
 }
 
 #[derive(Debug, Clone, PartialEq)]
-struct Section {
-    line: usize,
-    entries: Vec<Entry>,
+pub(super) struct Section {
+    pub(super) line: usize,
+    pub(super) entries: Vec<Entry>,
 }
 
 impl Section {
-    fn entry(&self, key: &str) -> Option<&Entry> {
+    pub(super) fn entry(&self, key: &str) -> Option<&Entry> {
         self.entries.iter().find(|e| e.key == key)
     }
 
@@ -135,12 +78,12 @@ impl Section {
 /// against the operator registry.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineFile {
-    origin: String,
-    pipeline: Section,
-    nodes: Vec<Section>,
+    pub(super) origin: String,
+    pub(super) pipeline: Section,
+    pub(super) nodes: Vec<Section>,
 }
 
-fn line_of(text: &str, offset: usize) -> usize {
+pub(super) fn line_of(text: &str, offset: usize) -> usize {
     text.as_bytes()[..offset.min(text.len())]
         .iter()
         .filter(|&&b| b == b'\n')
@@ -148,7 +91,7 @@ fn line_of(text: &str, offset: usize) -> usize {
         + 1
 }
 
-fn convert(value: &DeValue<'_>) -> std::result::Result<Value, String> {
+pub(super) fn convert(value: &DeValue<'_>) -> std::result::Result<Value, String> {
     Ok(match value {
         DeValue::String(s) => Value::Str(s.to_string()),
         DeValue::Integer(i) => Value::Int(
@@ -317,7 +260,7 @@ impl PipelineFile {
             .collect()
     }
 
-    fn error(&self, at: &At, key: Option<String>, message: String) -> ConfigError {
+    pub(super) fn error(&self, at: &At, key: Option<String>, message: String) -> ConfigError {
         match at {
             At::Line(line) => ConfigError {
                 origin: self.origin.clone(),
@@ -335,7 +278,7 @@ impl PipelineFile {
     }
 
     /// Type an entry against its kind.
-    fn typed(&self, entry: &Entry, kind: ParamKind, key: &str) -> std::result::Result<Value, ConfigError> {
+    pub(super) fn typed(&self, entry: &Entry, kind: ParamKind, key: &str) -> std::result::Result<Value, ConfigError> {
         let value = match &entry.value {
             Raw::Parsed(v) => v.clone(),
             Raw::Text(text) if kind.is_textual() => Value::Str(text.clone()),
@@ -347,178 +290,6 @@ impl PipelineFile {
         kind.check(value)
             .map_err(|m| self.error(&entry.at, Some(key.into()), m))
     }
-
-    /// Check everything against the registry and build the runnable pipeline.
-    pub fn build(&self, ctx: &BuildContext) -> Result<Pipeline> {
-        let resolved = self.resolve()?;
-        let mut pipeline = Pipeline::new(resolved.name.clone());
-        for node in resolved.nodes {
-            let body = (node.spec.build)(&node.params, ctx)
-                .map_err(|e| Error::msg(format!("{}: node '{}' ({}): {e}", self.origin, node.id, node.spec.name)))?;
-            let inputs: Vec<&str> = node.inputs.iter().map(String::as_str).collect();
-            *pipeline.add(&node.id, node.spec.name, &inputs, body) = node.config;
-        }
-        Ok(pipeline)
-    }
-
-    /// Check everything against the registry without building operators.
-    pub fn resolve(&self) -> std::result::Result<ResolvedPipeline, ConfigError> {
-        let mut defaults = NodeConfig::default();
-        let mut name = Path::new(&self.origin)
-            .file_stem()
-            .map_or("pipeline".into(), |s| s.to_string_lossy().into_owned());
-        for entry in &self.pipeline.entries {
-            let key = format!("pipeline.{}", entry.key);
-            let Some((_, kind, _)) = PIPELINE_KEYS.iter().find(|(k, _, _)| *k == entry.key) else {
-                let known: Vec<&str> = PIPELINE_KEYS.iter().map(|k| k.0).collect();
-                return Err(self.error(
-                    &entry.at,
-                    Some(key),
-                    format!("unknown key (expected one of {})", known.join(", ")),
-                ));
-            };
-            let v = self.typed(entry, *kind, &key)?;
-            apply_common(&mut defaults, &entry.key, &v);
-            if entry.key == "name" {
-                if let Value::Str(s) = v {
-                    name = s;
-                }
-            }
-        }
-        let mut nodes = Vec::new();
-        for section in &self.nodes {
-            nodes.push(self.resolve_node(section, defaults)?);
-        }
-        let views: Vec<GraphNode<'_>> = nodes
-            .iter()
-            .map(|n| GraphNode {
-                id: &n.id,
-                role: n.spec.role,
-                inputs: &n.inputs,
-            })
-            .collect();
-        check_graph(&views).map_err(|issue| match issue.node {
-            Some(i) => {
-                let section = &self.nodes[i];
-                let at = section
-                    .entry(issue.key)
-                    .map_or(At::Line(section.line), |e| e.at.clone());
-                self.error(&at, Some(format!("{}.{}", nodes[i].id, issue.key)), issue.message)
-            }
-            None => self.error(&At::Line(1), None, issue.message),
-        })?;
-        Ok(ResolvedPipeline { name, nodes })
-    }
-
-    fn resolve_node(&self, section: &Section, defaults: NodeConfig) -> std::result::Result<ResolvedNode, ConfigError> {
-        let here = At::Line(section.line);
-        let required = |key: &str| {
-            section
-                .entry(key)
-                .ok_or_else(|| self.error(&here, Some(format!("node.{key}")), format!("missing key '{key}'")))
-        };
-        let id = match self.typed(required("id")?, ParamKind::Str, "node.id")? {
-            Value::Str(s) => s,
-            _ => unreachable!("checked as a string"),
-        };
-        let id_entry = required("id")?;
-        if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
-            return Err(self.error(
-                &id_entry.at,
-                Some("node.id".into()),
-                format!("'{id}': ids use letters, digits, '-' and '_'"),
-            ));
-        }
-        let prefix = id.clone();
-        let op_entry = required("op")?;
-        let op_name = match self.typed(op_entry, ParamKind::Str, &format!("{prefix}.op"))? {
-            Value::Str(s) => s,
-            _ => unreachable!("checked as a string"),
-        };
-        let spec = find_op(&op_name).ok_or_else(|| {
-            let known: Vec<&str> = registry().iter().map(|s| s.name).collect();
-            self.error(
-                &op_entry.at,
-                Some(format!("{prefix}.op")),
-                format!("unknown operator '{op_name}' (known: {})", known.join(", ")),
-            )
-        })?;
-        let mut config = defaults;
-        let mut inputs = Vec::new();
-        let mut values = BTreeMap::new();
-        for entry in &section.entries {
-            let key = format!("{prefix}.{}", entry.key);
-            if let Some((_, kind, _)) = NODE_KEYS.iter().find(|(k, _, _)| *k == entry.key) {
-                let v = self.typed(entry, *kind, &key)?;
-                if entry.key == "inputs" {
-                    if let Value::Array(items) = &v {
-                        inputs = items
-                            .iter()
-                            .filter_map(|i| match i {
-                                Value::Str(s) => Some(s.clone()),
-                                _ => None,
-                            })
-                            .collect();
-                    }
-                }
-                if entry.key == "replicas" && v != Value::Int(1) && !spec.replicable {
-                    return Err(self.error(
-                        &entry.at,
-                        Some(key),
-                        format!(
-                            "operator '{}' keeps state across frames and cannot be replicated",
-                            spec.name
-                        ),
-                    ));
-                }
-                apply_common(&mut config, &entry.key, &v);
-            } else if let Some(param) = spec.param(&entry.key) {
-                values.insert(entry.key.clone(), self.typed(entry, param.kind, &key)?);
-            } else {
-                let mut known: Vec<&str> = spec.params.iter().map(|p| p.name).collect();
-                known.extend(NODE_KEYS.iter().map(|k| k.0));
-                return Err(self.error(
-                    &entry.at,
-                    Some(key),
-                    format!(
-                        "unknown key for operator '{}' (its keys: {})",
-                        spec.name,
-                        known.join(", ")
-                    ),
-                ));
-            }
-        }
-        for param in spec.params {
-            if values.contains_key(param.name) {
-                continue;
-            }
-            let Some(default) = param.default else {
-                return Err(self.error(
-                    &here,
-                    Some(format!("{prefix}.{}", param.name)),
-                    format!(
-                        "missing required parameter '{}' ({}): {}",
-                        param.name,
-                        param.kind.describe(),
-                        param.doc
-                    ),
-                ));
-            };
-            let parsed = DeValue::parse(default).expect("registry defaults are TOML literals");
-            let v = convert(parsed.get_ref()).expect("registry defaults convert");
-            values.insert(
-                param.name.to_string(),
-                param.kind.check(v).expect("registry defaults are valid"),
-            );
-        }
-        Ok(ResolvedNode {
-            params: Params::new(id.clone(), values),
-            id,
-            spec,
-            inputs,
-            config,
-        })
-    }
 }
 
 /// Find the `[[node]]` header at or above `line` (1-based).
@@ -528,36 +299,4 @@ fn header_line(text: &str, line: usize) -> usize {
         .rev()
         .find(|&l| lines[l - 1].trim_start().starts_with("[["))
         .unwrap_or(line)
-}
-
-fn apply_common(config: &mut NodeConfig, key: &str, value: &Value) {
-    match (key, value) {
-        ("queue", Value::Int(n)) => config.queue = *n as usize,
-        ("replicas", Value::Int(n)) => config.replicas = *n as usize,
-        ("policy", Value::Str(p)) => config.policy = Policy::from_name(p).expect("checked choice"),
-        ("on_error", Value::Str(p)) => config.on_error = OnError::from_name(p).expect("checked choice"),
-        _ => {}
-    }
-}
-
-/// A pipeline checked against the registry.
-pub struct ResolvedPipeline {
-    /// Pipeline name.
-    pub name: String,
-    /// Nodes in file order.
-    pub nodes: Vec<ResolvedNode>,
-}
-
-/// One checked node.
-pub struct ResolvedNode {
-    /// Node id.
-    pub id: String,
-    /// Its operator.
-    pub spec: &'static OpSpec,
-    /// Its input node ids.
-    pub inputs: Vec<String>,
-    /// Runtime settings.
-    pub config: NodeConfig,
-    /// Operator parameters, defaults filled in.
-    pub params: Params,
 }

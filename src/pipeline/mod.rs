@@ -1,21 +1,23 @@
-//! Pipeline files and the operator registry.
-//!
-//! A pipeline file names nodes, their operators, inputs and parameters. It is
-//! parsed strictly ([`PipelineFile`]), overridden from the command line
-//! (`--set node.key=value`), checked against the [`registry`] and built into a
-//! runnable [`Pipeline`](crate::runtime::Pipeline).
+//! Pipeline files: parsed strictly ([`PipelineFile`]), overridden from the
+//! command line (`--set node.key=value`), checked against the operator
+//! registry ([`crate::ops`]) and built into a runnable
+//! [`Pipeline`](crate::runtime::Pipeline).
 
 mod file;
-mod registry;
+mod keys;
+mod resolve;
 mod schema;
 
-pub use file::{PipelineFile, ResolvedNode, ResolvedPipeline, NODE_KEYS, PIPELINE_KEYS};
-pub use registry::{find_op, registry, BuildContext, BuildFn, OpSpec, ParamKind, ParamSpec, Params, Value};
+pub use crate::ops::BuildContext;
+pub use file::PipelineFile;
+pub use keys::{NODE_KEYS, PIPELINE_KEYS};
+pub use resolve::{ResolvedNode, ResolvedPipeline};
 pub use schema::pipeline_schema;
 
 use std::path::Path;
 
 use crate::error::Result;
+use crate::ops::registry;
 use crate::runtime::Pipeline;
 
 /// Load a pipeline file, apply `--set` overrides and build it.
@@ -42,8 +44,15 @@ pub fn describe_ops() -> String {
             spec.summary
         );
         for p in spec.params {
-            let default = p.default.map_or("required".to_string(), |d| format!("default {d}"));
+            let default = p.default.describe();
             out += &format!("  {:<18} {:<24} {:<20} {}\n", p.name, p.kind.describe(), default, p.doc);
+        }
+    }
+    let aliases = crate::ops::DEPRECATED;
+    if !aliases.is_empty() {
+        out += "\nDeprecated (still accepted, with a warning; removed in the next release):\n";
+        for a in aliases {
+            out += &format!("  {:<34} now `{}`\n", a.describe(), a.now);
         }
     }
     out

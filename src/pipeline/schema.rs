@@ -3,8 +3,8 @@
 
 use serde_json::{json, Map, Value as Json};
 
-use super::file::{NODE_KEYS, PIPELINE_KEYS};
-use super::registry::{registry, ParamKind};
+use super::keys::{NODE_KEYS, PIPELINE_KEYS};
+use crate::ops::{find_op, registry, ParamDefault, ParamKind, DEPRECATED};
 
 fn kind_schema(kind: &ParamKind) -> Json {
     match kind {
@@ -40,6 +40,35 @@ fn with_doc(mut schema: Json, doc: &str) -> Json {
     schema
 }
 
+/// The keys an operator accepted before its `edge` switch became operators of
+/// their own, marked deprecated, so files of the old form still validate.
+fn add_deprecated_keys(op: &str, props: &mut Map<String, Json>) {
+    let aliases: Vec<_> = DEPRECATED.iter().filter(|d| d.op == op).collect();
+    if aliases.is_empty() {
+        return;
+    }
+    let mut edges = vec!["none"];
+    edges.extend(aliases.iter().map(|d| d.edge));
+    let now: Vec<String> = aliases.iter().map(|d| format!("{} = {}", d.edge, d.now)).collect();
+    let doc = format!("deprecated: the operators of their own ({})", now.join(", "));
+    props.insert(
+        "edge".into(),
+        json!({"enum": edges, "deprecated": true, "description": doc}),
+    );
+    for spec in aliases.iter().filter_map(|d| find_op(d.now)) {
+        for p in spec.params {
+            props.entry(p.name).or_insert_with(|| {
+                let mut s = with_doc(
+                    kind_schema(&p.kind),
+                    &format!("deprecated here: a key of `{}`", spec.name),
+                );
+                s["deprecated"] = json!(true);
+                s
+            });
+        }
+    }
+}
+
 /// The schema as pretty JSON (what `data_schema/pipeline.schema.json` holds).
 pub fn pipeline_schema() -> String {
     let pipeline_props: Map<String, Json> = PIPELINE_KEYS
@@ -57,13 +86,16 @@ pub fn pipeline_schema() -> String {
             let mut required = vec![json!("id"), json!("op")];
             for p in spec.params {
                 let mut s = with_doc(kind_schema(&p.kind), p.doc);
-                if let Some(default) = p.default {
-                    s["default"] = serde_json::from_str(default).unwrap_or_else(|_| json!(default));
-                } else {
-                    required.push(json!(p.name));
+                match p.default {
+                    ParamDefault::Value(default) => {
+                        s["default"] = serde_json::from_str(default).unwrap_or_else(|_| json!(default));
+                    }
+                    ParamDefault::Optional => {}
+                    ParamDefault::Required => required.push(json!(p.name)),
                 }
                 props.insert(p.name.into(), s);
             }
+            add_deprecated_keys(spec.name, &mut props);
             json!({
                 "title": spec.name,
                 "type": "object",

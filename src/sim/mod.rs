@@ -3,20 +3,14 @@
 //! box, deterministic for a seed. It is lidarflow's built-in default input.
 
 pub mod raycast;
-pub mod rng;
 pub mod scene;
-
-use std::sync::Arc;
-use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
-use crate::error::{Error, Result};
-use crate::frame::{Box3, ClassTable, Ecosystem, Frame, GroundTruth, PointCloud, Pose, WeakLabel};
-use crate::pipeline::{OpSpec, ParamKind, ParamSpec};
-use crate::runtime::{NodeBody, Role, Source, StopHandle};
+use crate::frame::{Box3, ClassTable, Ecosystem, Frame, GroundTruth, PointCloud, Pose};
+use crate::rng::{mix, unit, Rng};
+use crate::weak_labels::{sample_weak_labels, LabelCount};
 use raycast::Grid;
-use rng::{mix, unit, Rng};
 use scene::{road_z, Scene};
 
 /// A spinning LiDAR: beams spread linearly in elevation, columns evenly in azimuth.
@@ -82,51 +76,6 @@ impl Sensor {
             "vlp32" => Some(Self::VLP32),
             "os128" => Some(Self::OS128),
             _ => None,
-        }
-    }
-}
-
-/// How many points per frame get a weak label.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum LabelCount {
-    /// A fixed number (the paper: 20, 50, 100 or 200).
-    Count(usize),
-    /// A share of the frame's points (`0.1%` = 0.001).
-    Fraction(f64),
-}
-
-impl LabelCount {
-    /// Parse `20`, `0.1%` or `0.001`.
-    pub fn parse(text: &str) -> Result<Self> {
-        let bad = || {
-            Error::msg(format!(
-                "labels per frame '{text}': expected a count (20) or a share (0.1% or 0.001)"
-            ))
-        };
-        if let Some(pct) = text.strip_suffix('%') {
-            let v: f64 = pct.trim().parse().map_err(|_| bad())?;
-            return if (0.0..=100.0).contains(&v) {
-                Ok(Self::Fraction(v / 100.0))
-            } else {
-                Err(bad())
-            };
-        }
-        if let Ok(n) = text.trim().parse::<usize>() {
-            return Ok(Self::Count(n));
-        }
-        let v: f64 = text.trim().parse().map_err(|_| bad())?;
-        if (0.0..1.0).contains(&v) {
-            Ok(Self::Fraction(v))
-        } else {
-            Err(bad())
-        }
-    }
-
-    /// Labels for a frame of `n` points.
-    pub fn of(self, n: usize) -> usize {
-        match self {
-            Self::Count(c) => c.min(n),
-            Self::Fraction(f) => ((n as f64 * f).round() as usize).min(n),
         }
     }
 }
@@ -312,91 +261,5 @@ impl Simulator {
             rotation: [0.0, 0.0, 0.0, 1.0],
         });
         frame
-    }
-}
-
-/// Pick `count` distinct labelled points (class ≠ 0) at random with `rng`;
-/// each keeps its true class. Shared by the simulator and the KITTI converter.
-pub fn sample_weak_labels(semantic: &[u16], count: usize, rng: &mut Rng) -> Vec<WeakLabel> {
-    let candidates: Vec<u32> = (0..semantic.len() as u32)
-        .filter(|&i| semantic[i as usize] != 0)
-        .collect();
-    let mut picked = std::collections::BTreeSet::new();
-    let count = count.min(candidates.len());
-    while picked.len() < count {
-        picked.insert(candidates[rng.below(candidates.len())]);
-    }
-    picked
-        .into_iter()
-        .map(|point| WeakLabel {
-            point,
-            class: semantic[point as usize],
-        })
-        .collect()
-}
-
-pub(crate) const SPEC: OpSpec = OpSpec {
-    name: "sim-source",
-    role: Role::Source,
-    summary: "A simulated urban drive (HDL-64E-like by default) with per-point truth, boxes, ego pose and weak labels; deterministic for a seed.",
-    params: &[
-        ParamSpec { name: "frames", kind: ParamKind::Int { min: 1, max: 1_000_000 }, default: Some("100"), doc: "frames in the drive (10 Hz)" },
-        ParamSpec { name: "seed", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: Some("0"), doc: "seed of the scene and the sensor noise" },
-        ParamSpec { name: "labels_per_frame", kind: ParamKind::Str, default: Some("\"20\""), doc: "weak labels per frame: a count (20, 50, 100, 200) or a share (0.1%)" },
-        ParamSpec { name: "sensor", kind: ParamKind::Choice(&["hdl64", "vlp32", "os128"]), default: Some("\"hdl64\""), doc: "sensor preset" },
-        ParamSpec { name: "rate", kind: ParamKind::Float { min: 0.0, max: 1000.0 }, default: Some("0.0"), doc: "0 = as fast as possible, 1.0 = real time (10 Hz)" },
-    ],
-    replicable: false,
-    build: |p, ctx| {
-        let config = SimConfig {
-            seed: p.int("seed") as u64,
-            frames: p.int("frames") as u64,
-            sensor: Sensor::preset(p.str("sensor")).expect("checked choice"),
-            labels: LabelCount::parse(p.str("labels_per_frame"))?,
-            ..SimConfig::default()
-        };
-        Ok(NodeBody::Source(Box::new(SimSource::new(config, &ctx.classes, p.float("rate")))))
-    },
-};
-
-/// The simulator as a pipeline source.
-pub struct SimSource {
-    sim: Arc<Simulator>,
-    next: u64,
-    rate: f64,
-    started: Option<Instant>,
-}
-
-impl SimSource {
-    /// A source of `config.frames` frames; `rate` 1.0 = real time, 0 = as fast as possible.
-    pub fn new(config: SimConfig, classes: &ClassTable, rate: f64) -> Self {
-        Self {
-            sim: Arc::new(Simulator::new(config, classes)),
-            next: 0,
-            rate,
-            started: None,
-        }
-    }
-}
-
-impl Source for SimSource {
-    fn next(&mut self, stop: &StopHandle) -> Result<Option<Frame>> {
-        if self.next >= self.sim.config.frames {
-            return Ok(None);
-        }
-        if self.rate > 0.0 {
-            let start = *self.started.get_or_insert_with(Instant::now);
-            let due = start + Duration::from_secs_f64(self.next as f64 / self.sim.config.rate_hz as f64 / self.rate);
-            while Instant::now() < due && !stop.is_stopped() {
-                std::thread::sleep((due - Instant::now()).min(Duration::from_millis(20)));
-            }
-        }
-        let frame = self.sim.frame(self.next);
-        self.next += 1;
-        Ok(Some(frame))
-    }
-
-    fn len_hint(&self) -> Option<u64> {
-        Some(self.sim.config.frames)
     }
 }

@@ -1,8 +1,8 @@
 //! The procedural urban street: analytic primitives, each with a semantic
 //! class, an instance id (things only) and a material reflectivity.
 
-use super::rng::Rng;
 use crate::frame::{Box3, ClassTable};
+use crate::rng::Rng;
 
 /// A surface the rays can hit.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -9,12 +9,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use super::drive_log::DriveLogWriter;
 use crate::error::{Error, Result};
 use crate::frame::{Box3, ClassTable, Ecosystem, Frame, GroundTruth, PointCloud};
-use crate::runtime::Sink;
-use crate::sim::rng::Rng;
-use crate::sim::{sample_weak_labels, LabelCount};
+use crate::io::drive_log::DriveLogWriter;
+use crate::rng::Rng;
+use crate::weak_labels::{sample_weak_labels, LabelCount};
 
 /// Stamps of frames without timestamps: 10 Hz from the KITTI raw recordings' first day (2011-09-26).
 const KITTI_EPOCH_NS: u64 = 1_317_000_000_000_000_000;

@@ -13,20 +13,20 @@ use std::sync::Arc;
 
 use rerun::{AnnotationContext, Boxes3D, Points3D, RecordingStream, Rgba32, Transform3D};
 
+use super::{OpSpec, ParamDefault, ParamKind, ParamSpec};
 use crate::error::{Error, Result};
 use crate::frame::{Box3, ClassTable, Frame};
-use crate::pipeline::{OpSpec, ParamKind, ParamSpec};
 use crate::runtime::{NodeBody, Role, Sink};
 
-pub(crate) const SPEC: OpSpec = OpSpec {
+pub(super) const SPEC: OpSpec = OpSpec {
     name: "rerun-sink",
     role: Role::Sink,
     summary: "Logs frames to Rerun: points by class, clusters, instances, predicted and truth boxes, ego pose; timelines frame and sensor_time. Set exactly one of save, spawn, connect.",
     params: &[
-        ParamSpec { name: "save", kind: ParamKind::Path, default: Some("\"\""), doc: "write a .rrd file (open it with `rerun FILE.rrd`)" },
-        ParamSpec { name: "spawn", kind: ParamKind::Bool, default: Some("false"), doc: "start a Rerun viewer (needs `rerun` on PATH) and stream to it" },
-        ParamSpec { name: "connect", kind: ParamKind::Str, default: Some("\"\""), doc: "stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy" },
-        ParamSpec { name: "application", kind: ParamKind::Str, default: Some("\"lidarflow\""), doc: "application id of the recording" },
+        ParamSpec { name: "save", kind: ParamKind::Path, default: ParamDefault::Value("\"\""), doc: "write a .rrd file (open it with `rerun FILE.rrd`)" },
+        ParamSpec { name: "spawn", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "start a Rerun viewer (needs `rerun` on PATH) and stream to it" },
+        ParamSpec { name: "connect", kind: ParamKind::Str, default: ParamDefault::Value("\"\""), doc: "stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy" },
+        ParamSpec { name: "application", kind: ParamKind::Str, default: ParamDefault::Value("\"lidarflow\""), doc: "application id of the recording" },
     ],
     replicable: false,
     build: |p, ctx| {
@@ -65,7 +65,7 @@ fn rerun_err(what: &str, e: impl std::fmt::Display) -> Error {
 
 /// A stable colour for an id (clusters and instances have no class colour).
 fn id_colour(id: u32) -> Rgba32 {
-    let h = crate::sim::rng::mix(id as u64 + 1);
+    let h = crate::rng::mix(id as u64 + 1);
     Rgba32::from_rgb(
         64 + (h & 0xbf) as u8,
         64 + (h >> 8 & 0xbf) as u8,

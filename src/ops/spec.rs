@@ -1,5 +1,7 @@
-//! The operator registry: every operator a pipeline file can name, with its
-//! parameters, their types, defaults and docs.
+//! What an operator declares: its name, role, parameters (types, ranges,
+//! defaults, docs) and the builder that turns checked parameters into a node.
+//! The pipeline loader checks files against these; `lidarflow ops` and
+//! `lidarflow schema` print them.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -155,6 +157,28 @@ impl ParamKind {
     }
 }
 
+/// What a parameter is when the pipeline file leaves it out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamDefault {
+    /// The file must set it.
+    Required,
+    /// Absent unless set: the operator falls back on something of its own (a profile's value).
+    Optional,
+    /// This value, as a TOML literal (`"4"`, `"\"zstd\""`).
+    Value(&'static str),
+}
+
+impl ParamDefault {
+    /// How `lidarflow ops` shows it.
+    pub fn describe(&self) -> String {
+        match self {
+            ParamDefault::Required => "required".into(),
+            ParamDefault::Optional => "optional".into(),
+            ParamDefault::Value(v) => format!("default {v}"),
+        }
+    }
+}
+
 /// One parameter of an operator.
 #[derive(Debug, Clone, Copy)]
 pub struct ParamSpec {
@@ -162,8 +186,8 @@ pub struct ParamSpec {
     pub name: &'static str,
     /// Type and range.
     pub kind: ParamKind,
-    /// Default as a TOML literal (`"4"`, `"\"zstd\""`); `None` means required.
-    pub default: Option<&'static str>,
+    /// What it is when not set.
+    pub default: ParamDefault,
     /// One line of documentation.
     pub doc: &'static str,
 }
@@ -224,9 +248,27 @@ impl Params {
     }
 
     fn get(&self, name: &str) -> &Value {
-        self.values
-            .get(name)
-            .unwrap_or_else(|| panic!("node '{}': parameter '{name}' is not declared in its spec", self.node))
+        self.values.get(name).unwrap_or_else(|| {
+            panic!(
+                "node '{}': parameter '{name}' is not declared in its spec, or is optional (read it with `optional_*`)",
+                self.node
+            )
+        })
+    }
+
+    /// Whether parameter `name` has a value (set, or by default).
+    pub fn has(&self, name: &str) -> bool {
+        self.values.contains_key(name)
+    }
+
+    /// An optional float parameter, `None` when not set.
+    pub fn optional_float(&self, name: &str) -> Option<f64> {
+        self.has(name).then(|| self.float(name))
+    }
+
+    /// An optional integer parameter, `None` when not set.
+    pub fn optional_int(&self, name: &str) -> Option<i64> {
+        self.has(name).then(|| self.int(name))
     }
 
     /// A boolean parameter.
@@ -280,14 +322,4 @@ impl Params {
             v => panic!("parameter '{name}' is {}, not a list", v.type_name()),
         }
     }
-}
-
-/// Every operator lidarflow knows, in the order `lidarflow ops` lists them.
-pub fn registry() -> &'static [OpSpec] {
-    &crate::ops::ALL
-}
-
-/// The operator called `name`.
-pub fn find_op(name: &str) -> Option<&'static OpSpec> {
-    registry().iter().find(|s| s.name == name)
 }

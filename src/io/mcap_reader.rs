@@ -1,5 +1,6 @@
-//! `mcap-source`: point clouds from an MCAP log, with the log's truth and
-//! lidarflow's earlier outputs read back into the frame.
+//! Frames from an MCAP log: each point cloud with the log's truth, weak labels,
+//! ego pose and lidarflow's earlier outputs read back into it, and every other
+//! message of the log carried along for an output log to copy.
 //!
 //! Files with a summary are read through the chunk index (only the chunks in
 //! use are in memory; the frame count is known up front); files without one
@@ -8,7 +9,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::sync::Arc;
 
 use mcap::{Channel, Message, Summary};
 
@@ -18,58 +19,27 @@ use super::mcap_feed::Feed;
 use super::cloud::{unsupported, CloudFormat, CloudMessage};
 use super::foxglove;
 use crate::error::{Error, Result};
-use crate::frame::{Frame, GroundTruth};
-use crate::pipeline::{OpSpec, ParamKind, ParamSpec};
-use crate::runtime::{NodeBody, Role, Source, StopHandle};
+use crate::frame::{Frame, GroundTruth, RecordedChannel, RecordedMessage, RecordedSchema};
 
-pub(super) const SPEC: OpSpec = OpSpec {
-    name: "mcap-source",
-    role: Role::Source,
-    summary: "Reads point clouds from an MCAP file (PointCloud2 cdr/ros1, foxglove.PointCloud protobuf/json); truth topics and lidarflow's own outputs are read back into the frame.",
-    params: &[
-        ParamSpec { name: "path", kind: ParamKind::Path, default: None, doc: "the MCAP file" },
-        ParamSpec { name: "topic", kind: ParamKind::Str, default: Some("\"\""), doc: "point-cloud topic to process; empty = every point-cloud topic except truth and lidarflow outputs" },
-        ParamSpec { name: "start", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: Some("0"), doc: "first log time to read, ns since the epoch (0 = from the start)" },
-        ParamSpec { name: "end", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: Some("0"), doc: "log time to stop before, ns (0 = to the end)" },
-        ParamSpec { name: "rate", kind: ParamKind::Float { min: 0.0, max: 1000.0 }, default: Some("0.0"), doc: "replay speed: 0 = as fast as possible, 1.0 = recorded speed" },
-        ParamSpec { name: "loop", kind: ParamKind::Bool, default: Some("false"), doc: "start again at the end (passthrough messages are copied on the first pass only)" },
-    ],
-    replicable: false,
-    build: |p, _| {
-        let topic = p.str("topic");
-        let options = McapSourceOptions {
-            topics: if topic.is_empty() { Vec::new() } else { vec![topic.to_string()] },
-            start: p.int("start") as u64,
-            end: match p.int("end") { 0 => u64::MAX, e => e as u64 },
-            rate: p.float("rate"),
-            looping: p.bool("loop"),
-        };
-        Ok(NodeBody::Source(Box::new(McapSource::open(&p.path("path"), options)?)))
-    },
-};
-
-/// Options of [`McapSource`].
+/// What [`McapReader`] reads of a log.
 #[derive(Debug, Clone)]
-pub struct McapSourceOptions {
+pub struct ReadOptions {
     /// Cloud topics to process; empty = every point-cloud topic but truth and our outputs.
     pub topics: Vec<String>,
     /// First log time, ns.
     pub start: u64,
     /// Log time to stop before, ns.
     pub end: u64,
-    /// Replay speed (0 = as fast as possible).
-    pub rate: f64,
     /// Start again at the end.
     pub looping: bool,
 }
 
-impl Default for McapSourceOptions {
+impl Default for ReadOptions {
     fn default() -> Self {
         Self {
             topics: Vec::new(),
             start: 0,
             end: u64::MAX,
-            rate: 0.0,
             looping: false,
         }
     }
@@ -134,10 +104,10 @@ fn classify(channel: &Channel<'_>, requested: &[String]) -> Result<ChannelRole> 
     })
 }
 
-/// Point clouds from an MCAP file; see the module docs.
-pub struct McapSource {
+/// Frames from an MCAP file; see the module docs.
+pub struct McapReader {
     path: PathBuf,
-    options: McapSourceOptions,
+    options: ReadOptions,
     summary: Option<Summary>,
     feed: Feed,
     roles: HashMap<u16, ChannelRole>,
@@ -148,13 +118,14 @@ pub struct McapSource {
     seq: u64,
     pass: u32,
     done: bool,
-    pace: Option<(Instant, u64)>,
     processed_topics: BTreeMap<String, u64>,
+    /// The input's channels as recorded, shared by every message of a channel.
+    recorded_channels: HashMap<u16, Arc<RecordedChannel>>,
 }
 
-impl McapSource {
+impl McapReader {
     /// Open a file; errors name the file.
-    pub fn open(path: &Path, options: McapSourceOptions) -> Result<Self> {
+    pub fn open(path: &Path, options: ReadOptions) -> Result<Self> {
         let mut file = File::open(path).map_err(|e| Error::file(path, e))?;
         let summary = match read_summary(&mut file) {
             Ok(s) => s,
@@ -213,8 +184,8 @@ impl McapSource {
             seq: 0,
             pass: 0,
             done: false,
-            pace: None,
             processed_topics: BTreeMap::new(),
+            recorded_channels: HashMap::new(),
         })
     }
 
@@ -368,7 +339,6 @@ impl McapSource {
     fn restart(&mut self) -> Result<()> {
         self.feed = Feed::open(&self.path, self.summary.as_ref(), self.options.start, self.options.end)?;
         self.pass += 1;
-        self.pace = None;
         Ok(())
     }
 
@@ -392,30 +362,28 @@ impl McapSource {
         Ok(frame)
     }
 
-    fn keep(&self, frame: &mut Frame, m: Message<'static>) {
+    fn keep(&mut self, frame: &mut Frame, m: Message<'static>) {
         if self.pass == 0 {
-            frame.passthrough.push(m);
-        }
-    }
-
-    fn pace(&mut self, log_time: u64, stop: &StopHandle) {
-        if self.options.rate <= 0.0 {
-            return;
-        }
-        let (wall0, log0) = *self.pace.get_or_insert((Instant::now(), log_time));
-        let due = wall0 + Duration::from_secs_f64(log_time.saturating_sub(log0) as f64 / 1e9 / self.options.rate);
-        while !stop.is_stopped() {
-            let now = Instant::now();
-            if now >= due {
-                break;
-            }
-            std::thread::sleep((due - now).min(Duration::from_millis(20)));
+            let channel = self
+                .recorded_channels
+                .entry(m.channel.id)
+                .or_insert_with(|| Arc::new(recorded_channel(&m.channel)))
+                .clone();
+            frame.passthrough.push(RecordedMessage {
+                channel,
+                sequence: m.sequence,
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+                data: m.data.into_owned(),
+            });
         }
     }
 }
 
-impl Source for McapSource {
-    fn next(&mut self, stop: &StopHandle) -> Result<Option<Frame>> {
+impl McapReader {
+    /// The next frame, or `None` at the end of the log. Frames read intact
+    /// before a damaged part are returned first; the error follows.
+    pub fn next_frame(&mut self) -> Result<Option<Frame>> {
         if let Some(e) = self.pending_error.take() {
             self.done = true;
             return Err(e);
@@ -470,21 +438,37 @@ impl Source for McapSource {
                 (_, _) => self.carry.push(m),
             }
         }
-        if let Some(frame) = current.as_mut() {
+        if current.is_some() {
             self.seq += 1;
-            self.pace(frame.log_time_ns, stop);
         }
         Ok(current)
     }
 
-    fn len_hint(&self) -> Option<u64> {
+    /// How many frames the log holds, when its summary tells and the whole log is read once.
+    pub fn len_hint(&self) -> Option<u64> {
         self.total
     }
 
-    fn finish(&mut self) -> Result<()> {
+    /// Log how many clouds were read from each topic.
+    pub fn report(&self) {
         for (topic, n) in &self.processed_topics {
             tracing::info!("{}: read {n} clouds from {topic}", self.path.display());
         }
-        Ok(())
+    }
+}
+
+/// A channel of the input log as the frame carries it.
+fn recorded_channel(channel: &Channel<'_>) -> RecordedChannel {
+    RecordedChannel {
+        id: channel.id,
+        topic: channel.topic.clone(),
+        message_encoding: channel.message_encoding.clone(),
+        metadata: channel.metadata.clone(),
+        schema: channel.schema.as_ref().map(|s| RecordedSchema {
+            id: s.id,
+            name: s.name.clone(),
+            encoding: s.encoding.clone(),
+            data: s.data.to_vec(),
+        }),
     }
 }

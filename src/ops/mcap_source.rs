@@ -1,0 +1,78 @@
+//! `mcap-source`: point clouds from an MCAP log, with the log's truth and
+//! lidarflow's earlier outputs read back into the frame
+//! ([`McapReader`]), replayed as fast as possible or at recorded speed.
+
+use super::pace::Pace;
+use super::{OpSpec, ParamDefault, ParamKind, ParamSpec};
+use crate::error::Result;
+use crate::frame::Frame;
+use crate::io::mcap_reader::{McapReader, ReadOptions};
+use crate::runtime::{NodeBody, Role, Source, StopHandle};
+
+pub(super) const SPEC: OpSpec = OpSpec {
+    name: "mcap-source",
+    role: Role::Source,
+    summary: "Reads point clouds from an MCAP file (PointCloud2 cdr/ros1, foxglove.PointCloud protobuf/json); truth topics and lidarflow's own outputs are read back into the frame.",
+    params: &[
+        ParamSpec { name: "path", kind: ParamKind::Path, default: ParamDefault::Required, doc: "the MCAP file" },
+        ParamSpec { name: "topic", kind: ParamKind::Str, default: ParamDefault::Value("\"\""), doc: "point-cloud topic to process; empty = every point-cloud topic except truth and lidarflow outputs" },
+        ParamSpec { name: "start", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: ParamDefault::Value("0"), doc: "first log time to read, ns since the epoch (0 = from the start)" },
+        ParamSpec { name: "end", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: ParamDefault::Value("0"), doc: "log time to stop before, ns (0 = to the end)" },
+        ParamSpec { name: "rate", kind: ParamKind::Float { min: 0.0, max: 1000.0 }, default: ParamDefault::Value("0.0"), doc: "replay speed: 0 = as fast as possible, 1.0 = recorded speed" },
+        ParamSpec { name: "loop", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "start again at the end (passthrough messages are copied on the first pass only)" },
+    ],
+    replicable: false,
+    build: |p, _| {
+        let topic = p.str("topic");
+        let options = ReadOptions {
+            topics: if topic.is_empty() { Vec::new() } else { vec![topic.to_string()] },
+            start: p.int("start") as u64,
+            end: match p.int("end") { 0 => u64::MAX, e => e as u64 },
+            looping: p.bool("loop"),
+        };
+        let reader = McapReader::open(&p.path("path"), options)?;
+        Ok(NodeBody::Source(Box::new(McapSource::new(reader, p.float("rate")))))
+    },
+};
+
+/// An MCAP log as a pipeline source.
+pub struct McapSource {
+    reader: McapReader,
+    pace: Pace,
+    last_log_time: Option<u64>,
+}
+
+impl McapSource {
+    /// Frames of `reader` at `rate` × recorded speed (0 = as fast as possible).
+    pub fn new(reader: McapReader, rate: f64) -> Self {
+        Self {
+            reader,
+            pace: Pace::new(rate),
+            last_log_time: None,
+        }
+    }
+}
+
+impl Source for McapSource {
+    fn next(&mut self, stop: &StopHandle) -> Result<Option<Frame>> {
+        let frame = self.reader.next_frame()?;
+        if let Some(frame) = &frame {
+            // A looping log starts over: its time goes back, and so does the pace's origin.
+            if self.last_log_time.is_some_and(|t| frame.log_time_ns < t) {
+                self.pace.restart();
+            }
+            self.last_log_time = Some(frame.log_time_ns);
+            self.pace.wait(frame.log_time_ns as f64 / 1e9, stop);
+        }
+        Ok(frame)
+    }
+
+    fn len_hint(&self) -> Option<u64> {
+        self.reader.len_hint()
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        self.reader.report();
+        Ok(())
+    }
+}

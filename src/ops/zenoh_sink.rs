@@ -1,0 +1,89 @@
+//! `zenoh-sink`: labelled clouds and boxes published over Zenoh (TCP), in the
+//! MCAP sink's encodings.
+
+use std::sync::Arc;
+
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+use super::zenoh_params::{session_from, with_session_params};
+use super::{OpSpec, ParamDefault, ParamKind, ParamSpec, Params};
+use crate::error::{Error, Result};
+use crate::frame::{ClassTable, Ecosystem, Frame};
+use crate::io::labelled::{encode_boxes, encode_labels};
+use crate::runtime::{NodeBody, Role, Sink};
+
+pub(super) const SPEC: OpSpec = OpSpec {
+    name: "zenoh-sink",
+    role: Role::Sink,
+    summary: "Publishes labelled clouds and boxes under a key prefix ({prefix}labels, {prefix}boxes) in the MCAP sink's encodings.",
+    params: with_session_params![
+        ParamSpec { name: "prefix", kind: ParamKind::Str, default: ParamDefault::Value("\"lidarflow/\""), doc: "key prefix of the outputs" },
+        ParamSpec { name: "encoding", kind: ParamKind::Choice(&["auto", "foxglove", "ros2"]), default: ParamDefault::Value("\"auto\""), doc: "auto = ROS 2 CDR for ROS 2 input, Foxglove protobuf otherwise" },
+        ParamSpec { name: "congestion", kind: ParamKind::Choice(&["block", "drop"]), default: ParamDefault::Value("\"block\""), doc: "block: reliable delivery of large clouds (drop loses them silently under load)" },
+    ],
+    replicable: false,
+    build: |p, ctx| Ok(NodeBody::Sink(Box::new(ZenohSink::open(p, ctx.classes.clone())?))),
+};
+
+/// Publishes labels and boxes.
+pub struct ZenohSink {
+    session: zenoh::Session,
+    prefix: String,
+    encoding: String,
+    congestion: CongestionControl,
+    classes: Arc<ClassTable>,
+}
+
+impl ZenohSink {
+    /// Open the session as the parameters say.
+    pub fn open(p: &Params, classes: Arc<ClassTable>) -> Result<Self> {
+        let congestion = if p.str("congestion") == "drop" {
+            CongestionControl::Drop
+        } else {
+            CongestionControl::Block
+        };
+        Ok(Self {
+            session: session_from(p)?,
+            prefix: p.str("prefix").to_string(),
+            encoding: p.str("encoding").to_string(),
+            congestion,
+            classes,
+        })
+    }
+
+    /// Publish `data`, handing the buffer to Zenoh (no copy).
+    fn put(&self, key: &str, data: Vec<u8>, encoding: Encoding) -> Result<()> {
+        self.session
+            .put(key, data)
+            .encoding(encoding)
+            .congestion_control(self.congestion)
+            .wait()
+            .map_err(|e| Error::msg(format!("zenoh put on '{key}': {e}")))
+    }
+}
+
+impl Sink for ZenohSink {
+    fn write(&mut self, frame: &Frame) -> Result<()> {
+        let ros2 = match self.encoding.as_str() {
+            "ros2" => true,
+            "foxglove" => false,
+            _ => frame.ecosystem == Ecosystem::Ros2,
+        };
+        let mut labels = Vec::new();
+        encode_labels(frame, ros2, &mut labels);
+        let enc = if ros2 {
+            Encoding::APPLICATION_CDR
+        } else {
+            Encoding::APPLICATION_PROTOBUF
+        };
+        self.put(&format!("{}labels", self.prefix), labels, enc.clone())?;
+        let boxes = encode_boxes(frame, &frame.annotations.boxes, &self.classes, ros2);
+        self.put(&format!("{}boxes", self.prefix), boxes, enc)
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        Ok(())
+    }
+}
