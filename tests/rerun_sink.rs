@@ -8,7 +8,7 @@ mod common;
 use std::process::Command;
 use std::sync::Arc;
 
-use lidarflow::ops::rerun_sink::{RerunSink, RerunTarget};
+use lidarflow::ops::{RerunSink, RerunTarget};
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::{ClassTable, Sink};
 

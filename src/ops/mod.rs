@@ -5,36 +5,13 @@
 //! [`crate::io`], [`crate::sim`], [`crate::dist`]).
 //!
 //! Adding an operator: write `ops/NAME.rs` with a `pub(super) const SPEC: OpSpec`
-//! and its node type, then add `mod NAME;` and one line to [`ALL`]
+//! and its node type, then add `NAME,` to the `operators!` list below
 //! (docs/architecture.md walks through it).
 
-mod bench_source;
-#[cfg(feature = "zenoh")]
-mod collector;
-mod drive_log_sink;
-mod expand;
-mod geometry;
-mod identity;
-mod mcap_sink;
-mod mcap_source;
-mod null_sink;
 mod pace;
-#[cfg(feature = "rerun")]
-pub mod rerun_sink;
-#[cfg(feature = "zenoh")]
-mod result_sink;
-mod sim_source;
 mod spec;
 #[cfg(feature = "zenoh")]
-mod work_queue;
-#[cfg(feature = "zenoh")]
-mod worker_source;
-#[cfg(feature = "zenoh")]
 mod zenoh_params;
-#[cfg(feature = "zenoh")]
-mod zenoh_sink;
-#[cfg(feature = "zenoh")]
-mod zenoh_source;
 
 pub use bench_source::{synthetic_cloud, BenchSource};
 pub use expand::ExpandStage;
@@ -43,6 +20,8 @@ pub use identity::Identity;
 pub use mcap_source::McapSource;
 pub use null_sink::NullSink;
 pub use pace::Pace;
+#[cfg(feature = "rerun")]
+pub use rerun_sink::{RerunSink, RerunTarget};
 pub use sim_source::SimSource;
 pub use spec::{BuildContext, BuildFn, OpSpec, ParamDefault, ParamKind, ParamSpec, Params, Value};
 #[cfg(feature = "zenoh")]
@@ -52,31 +31,46 @@ pub use zenoh_source::ZenohSource;
 
 use std::sync::LazyLock;
 
-/// Every registered operator, in the order `lidarflow ops` lists them.
-pub static ALL: LazyLock<Vec<OpSpec>> = LazyLock::new(|| {
-    let mut ops = vec![mcap_source::SPEC, mcap_sink::SPEC];
+/// Declares each operator's module and lists its spec in [`ALL`], in order:
+/// registering an operator is one line below.
+macro_rules! operators {
+    ($($(#[$cfg:meta])* $module:ident,)*) => {
+        $($(#[$cfg])* mod $module;)*
+
+        /// Every registered operator, in the order `lidarflow ops` lists them.
+        pub static ALL: LazyLock<Vec<OpSpec>> = LazyLock::new(|| {
+            let mut ops = Vec::new();
+            $($(#[$cfg])* ops.push($module::SPEC);)*
+            ops
+        });
+    };
+}
+
+operators! {
+    mcap_source,
+    mcap_sink,
     #[cfg(feature = "rerun")]
-    ops.push(rerun_sink::SPEC);
+    rerun_sink,
     #[cfg(feature = "zenoh")]
-    ops.extend([
-        zenoh_source::SPEC,
-        zenoh_sink::SPEC,
-        work_queue::SPEC,
-        worker_source::SPEC,
-        result_sink::SPEC,
-        collector::SPEC,
-    ]);
-    ops.extend([
-        sim_source::SPEC,
-        drive_log_sink::SPEC,
-        geometry::SPEC,
-        expand::SPEC,
-        bench_source::SPEC,
-        identity::SPEC,
-        null_sink::SPEC,
-    ]);
-    ops
-});
+    zenoh_source,
+    #[cfg(feature = "zenoh")]
+    zenoh_sink,
+    #[cfg(feature = "zenoh")]
+    work_queue,
+    #[cfg(feature = "zenoh")]
+    worker_source,
+    #[cfg(feature = "zenoh")]
+    result_sink,
+    #[cfg(feature = "zenoh")]
+    collector,
+    sim_source,
+    drive_log_sink,
+    geometry,
+    expand,
+    bench_source,
+    identity,
+    null_sink,
+}
 
 /// Every operator lidarflow knows, in the order `lidarflow ops` lists them.
 pub fn registry() -> &'static [OpSpec] {
