@@ -38,11 +38,7 @@ macro_rules! operators {
         $($(#[$cfg])* mod $module;)*
 
         /// Every registered operator, in the order `lidarflow ops` lists them.
-        pub static ALL: LazyLock<Vec<OpSpec>> = LazyLock::new(|| {
-            let mut ops = Vec::new();
-            $($(#[$cfg])* ops.push($module::SPEC);)*
-            ops
-        });
+        pub static ALL: LazyLock<Vec<OpSpec>> = LazyLock::new(|| vec![$($(#[$cfg])* $module::SPEC,)*]);
     };
 }
 
