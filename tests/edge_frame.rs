@@ -29,6 +29,7 @@ fn the_committed_schema_reads_a_processed_frame() {
     frame.ecosystem = Ecosystem::Ros2;
     lidarflow::geometry::annotate(&mut frame, Default::default());
     lidarflow::cluster::annotate(&mut frame, lidarflow::cluster::ExpandConfig::OUTDOOR).unwrap();
+    lidarflow::merge::annotate(&mut frame, &lidarflow::merge::MergeConfig::outdoor(), &classes).unwrap();
 
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("frame.bin");
@@ -71,6 +72,11 @@ fn the_committed_schema_reads_a_processed_frame() {
     assert_eq!(got["clusters"], a.clusters.len());
     assert_eq!(got["cluster_sizes_sum"], frame.len() as u64);
     assert_eq!(got["pseudo_labels_sum"], sum_u16(a.pseudo_labels.as_ref().unwrap()));
+    assert_eq!(got["segment_sum"], sum_u32(a.segment.as_ref().unwrap()));
+    assert_eq!(got["segments"], a.segments.len());
+    assert!(a.segments.len() < a.clusters.len(), "the merge joined clusters");
+    assert_eq!(got["segment_sizes_sum"], frame.len() as u64);
+    assert_eq!(got["instance_sum"], sum_u32(a.instance.as_ref().unwrap()));
     assert_eq!(
         got["normals_z_first"],
         serde_json::json!([a.normals.as_ref().unwrap()[0][2] as f64])

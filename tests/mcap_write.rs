@@ -94,6 +94,7 @@ fn labelled_frame() -> Frame {
         semantic: Some(vec![1, 9, 13, 6]),
         instance: Some(vec![101, 0, 0, 102]),
         cluster: Some(vec![5, 6, 7, 8]),
+        segment: Some(vec![3, 3, 4, 4]),
         boxes: vec![
             Box3 {
                 center: [10.0, 2.0, -0.8],
@@ -161,6 +162,8 @@ fn labels_and_boxes_decode_to_exact_values_in_both_encodings() {
         let read = back.next_frame().unwrap().unwrap();
         assert_eq!(read.points, frame.points);
         assert_eq!(read.layout.kept, frame.layout.kept);
+        assert_eq!(read.annotations.segment, frame.annotations.segment);
+        assert_eq!(read.annotations.cluster, frame.annotations.cluster);
 
         if !python_ready() {
             continue;
@@ -187,6 +190,7 @@ fn labels_and_boxes_decode_to_exact_values_in_both_encodings() {
             "stamp_ns": frame.stamp_ns, "frame_id": "velo_link", "log_time_ns": frame.log_time_ns,
             // Input order; the NaN point (index 2) gets 0 "unlabelled".
             "semantic": [1, 9, 0, 13, 6], "instance": [101, 0, 0, 0, 102], "cluster": [5, 6, 0, 7, 8],
+            "segment": [3, 3, 0, 4, 4],
             "x_bits": bits(0), "y_bits": bits(1), "z_bits": bits(2), "intensity_bits": bits(3),
             "boxes": boxes,
         });

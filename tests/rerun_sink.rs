@@ -47,6 +47,7 @@ fn a_recorded_drive_verifies_and_holds_what_was_logged() {
         let mut f = sim.frame(k);
         lidarflow::geometry::annotate(&mut f, Default::default());
         lidarflow::cluster::annotate(&mut f, lidarflow::cluster::ExpandConfig::OUTDOOR).unwrap();
+        lidarflow::merge::annotate(&mut f, &lidarflow::merge::MergeConfig::outdoor(), &classes).unwrap();
         sink.write(&f).unwrap();
         frames.push(f);
     }
@@ -70,6 +71,7 @@ fn a_recorded_drive_verifies_and_holds_what_was_logged() {
             "class_histogram": histogram(f.annotations.semantic.as_ref().unwrap()),
             "truth_histogram": histogram(f.truth.as_ref().unwrap().semantic.as_ref().unwrap()),
             "truth_boxes": f.truth.as_ref().unwrap().boxes.len(),
+            "segments": f.annotations.segments.len(),
         })).collect::<Vec<_>>(),
     });
     let want = dir.path().join("expected.json");

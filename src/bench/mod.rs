@@ -5,6 +5,7 @@
 pub mod distributed;
 pub mod expand;
 pub mod mcap;
+pub mod merge;
 pub mod runtime;
 pub mod sim;
 #[cfg(feature = "zenoh")]

@@ -53,6 +53,26 @@ enum Command {
         #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Evaluate a pipeline's output against a drive log's truth: semantic
+    /// (confusion, IoU per class, mIoU, accuracy), segments (purity), pseudo
+    /// labels (coverage, precision) and instances (AP at mask IoU 0.5 and 0.25).
+    ///
+    /// Frames are paired by header stamp and frame id; frames on one side only
+    /// are reported. Points whose truth is unlabelled (0) are ignored.
+    Eval {
+        /// The pipeline's output MCAP (an mcap-sink's file).
+        #[arg(long, value_name = "OUT.mcap")]
+        pred: PathBuf,
+        /// The drive log with per-point truth (lidarflow simulate, convert kitti).
+        #[arg(long, value_name = "LOG.mcap")]
+        truth: PathBuf,
+        /// Also write every figure as JSON to this file.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// The topic of the labelled clouds in the output.
+        #[arg(long, default_value = "/lidarflow/labels")]
+        labels_topic: String,
+    },
     /// Show what an MCAP file holds: channels, schemas, counts, time ranges,
     /// and the fields, point counts and coordinate ranges of its point clouds.
     Inspect {
@@ -145,6 +165,26 @@ enum BenchCommand {
         /// Also sweep γ, σ and k (for tuning the outdoor profile).
         #[arg(long)]
         grid: bool,
+    },
+    /// Merge quality (segments, purity, pseudo-label coverage and precision before and
+    /// after) and ms per frame, on simulated seeds never tuned on, real off-road frames
+    /// and KITTI sweeps.
+    Merge {
+        /// Simulated frames per row.
+        #[arg(long, default_value_t = 20)]
+        frames: usize,
+        /// Weak labels per frame (one row each).
+        #[arg(long, value_delimiter = ',', default_value = "20,50,100,200")]
+        labels: Vec<usize>,
+        /// Sweep terms and thresholds on the tuning seeds and sequences instead.
+        #[arg(long)]
+        tune: bool,
+        /// The off-road data's `sequences/` folder (SemanticKITTI layout).
+        #[arg(long, value_name = "DIR")]
+        offroad: Option<PathBuf>,
+        /// KITTI velodyne .bin sweeps.
+        #[arg(long, value_name = "FILE")]
+        kitti: Vec<PathBuf>,
     },
     /// Simulator frames/s on 1 and 2 threads; the grid against testing every primitive.
     Sim {
@@ -282,6 +322,21 @@ fn execute(command: Command) -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Eval {
+            pred,
+            truth,
+            json,
+            labels_topic,
+        } => {
+            let report =
+                lidarflow::eval::evaluate_logs(&pred, &truth, &labels_topic, &lidarflow::ClassTable::default())?;
+            print!("{}", report.table());
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&report).expect("the report serialises");
+                std::fs::write(&path, text + "\n").map_err(|e| Error::file(&path, e))?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Inspect { file } => {
             print!("{}", lidarflow::io::inspect::inspect(&file)?);
             Ok(ExitCode::SUCCESS)
@@ -313,6 +368,23 @@ fn execute(command: Command) -> Result<ExitCode> {
             }
             BenchCommand::Expand { frames, labels, grid } => {
                 print!("{}", bench::expand::run(frames.max(1), labels, grid)?);
+                Ok(ExitCode::SUCCESS)
+            }
+            BenchCommand::Merge {
+                frames,
+                labels,
+                tune,
+                offroad,
+                kitti,
+            } => {
+                let b = bench::merge::MergeBench {
+                    frames: frames.max(1),
+                    labels,
+                    tune,
+                    offroad,
+                    kitti,
+                };
+                print!("{}", bench::merge::run(&b)?);
                 Ok(ExitCode::SUCCESS)
             }
             BenchCommand::Sim { frames } => {

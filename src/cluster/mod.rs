@@ -21,7 +21,7 @@ pub fn annotate(frame: &mut Frame, config: ExpandConfig) -> Result<()> {
     };
     let flags = a.surface_flags.as_deref();
     let e = expand(graph, normals, curvature, flags, &frame.weak_labels, config);
-    let stats = cluster_stats(&frame.points, normals, &e);
+    let stats = cluster_stats(&frame.points, normals, &e.cluster, &e.labels);
     let a = &mut frame.annotations;
     if a.semantic.is_none() {
         // Until a network stage predicts classes, the pseudo labels are the best labels there are.

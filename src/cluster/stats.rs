@@ -1,6 +1,6 @@
-//! Per-cluster statistics for the merge stage.
+//! Per-group statistics: of region-expansion clusters for the merge stage, and
+//! of the merged segments.
 
-use super::Expansion;
 use crate::frame::{ClusterStats, PointCloud};
 use crate::geometry::normals::sym3_eigenvalues;
 
@@ -15,17 +15,19 @@ struct Sums {
     normal: [f64; 3],
 }
 
-/// Size, centroid, bounds, principal spreads, mean intensity and mean normal of every cluster.
-pub fn cluster_stats(points: &PointCloud, normals: &[[f32; 3]], e: &Expansion) -> Vec<ClusterStats> {
+/// Size, centroid, bounds, principal spreads, mean intensity and mean normal of
+/// every group: `group[i]` is point `i`'s id, from 1 to `labels.len()`, and
+/// `labels[id - 1]` the group's weak label.
+pub fn cluster_stats(points: &PointCloud, normals: &[[f32; 3]], group: &[u32], labels: &[u16]) -> Vec<ClusterStats> {
     let mut sums = vec![
         Sums {
             lo: [f32::INFINITY; 3],
             hi: [f32::NEG_INFINITY; 3],
             ..Sums::default()
         };
-        e.clusters()
+        labels.len()
     ];
-    for (i, &c) in e.cluster.iter().enumerate() {
+    for (i, &c) in group.iter().enumerate() {
         let s = &mut sums[c as usize - 1];
         let p = points.position(i);
         s.n += 1;
@@ -42,7 +44,7 @@ pub fn cluster_stats(points: &PointCloud, normals: &[[f32; 3]], e: &Expansion) -
         s.intensity += points.intensity[i] as f64;
     }
     sums.iter()
-        .zip(&e.labels)
+        .zip(labels)
         .map(|(s, &label)| {
             let n = s.n.max(1) as f64;
             let m = s.s.map(|v| v / n);

@@ -1,5 +1,11 @@
 //! Evaluation against ground truth: cluster purity, pseudo-label coverage and
-//! precision, and the semantic confusion matrix with per-class IoU.
+//! precision, the semantic confusion matrix with per-class IoU, instance AP
+//! ([`instances`]), and whole logs against each other ([`logs`], `lidarflow eval`).
+
+pub mod instances;
+pub mod logs;
+
+pub use logs::{evaluate_logs, Report};
 
 /// Share of points whose cluster's majority truth value is their own.
 /// `cluster` ids are any u32 (0 included); `truth` any u32 labels.

@@ -238,13 +238,16 @@ pub struct Annotations {
     pub clusters: Vec<ClusterStats>,
     /// Pseudo label per point: the weak label of its cluster, 0 where none (expansion stage).
     pub pseudo_labels: Option<Vec<u16>>,
-    /// Merged segment id per point (merge stage).
+    /// Merged segment id per point, from 1 (merge stage).
     pub segment: Option<Vec<u32>>,
+    /// Statistics of each segment; `segments[id - 1]` describes segment `id` (merge stage).
+    pub segments: Vec<ClusterStats>,
     /// Predicted semantic class per point (network stage).
     pub semantic: Option<Vec<u16>>,
     /// Score of the predicted class per point.
     pub semantic_score: Option<Vec<f32>>,
-    /// Predicted instance id per point (0 = none).
+    /// Instance id per point, unique in the frame (0 = none): the merge stage's
+    /// instance candidates, or a later stage's instances.
     pub instance: Option<Vec<u32>>,
     /// Predicted boxes.
     pub boxes: Vec<Box3>,

@@ -120,6 +120,7 @@ impl DriveLogWriter {
                 semantic: truth.semantic.as_deref(),
                 instance: truth.instance.as_deref(),
                 cluster: None,
+                segment: None,
             };
             let fields = labelled_fields();
             let n = frame.layout.input_points;

@@ -19,7 +19,7 @@ use super::mcap_feed::Feed;
 use super::cloud::{unsupported, CloudFormat, CloudMessage};
 use super::foxglove;
 use crate::error::{Error, Result};
-use crate::frame::{Frame, GroundTruth, RecordedChannel, RecordedMessage, RecordedSchema};
+use crate::frame::{Annotations, Frame, GroundTruth, RecordedChannel, RecordedMessage, RecordedSchema};
 
 /// What [`McapReader`] reads of a log.
 #[derive(Debug, Clone)]
@@ -71,11 +71,20 @@ enum ChannelRole {
     Other,
 }
 
+/// Whether a channel holds lidarflow's own outputs (labels or boxes).
+fn is_own_output(channel: &Channel<'_>) -> bool {
+    let role = channel.metadata.get(ROLE_KEY).map(String::as_str);
+    role.is_some_and(|r| r == "labels" || r == "boxes") || channel.topic.starts_with("/lidarflow/")
+}
+
+/// The label columns of lidarflow's labelled cloud.
+const OWN_LABELS: [&str; 4] = ["semantic", "instance", "cluster", "segment"];
+
 fn classify(channel: &Channel<'_>, requested: &[String]) -> Result<ChannelRole> {
     let schema = channel.schema.as_ref().map_or("", |s| s.name.as_str());
     let role = channel.metadata.get(ROLE_KEY).map(String::as_str);
     let truth = role.is_some_and(|r| r.starts_with("truth")) || channel.topic.contains("/truth/");
-    let own = role.is_some_and(|r| r == "labels" || r == "boxes") || channel.topic.starts_with("/lidarflow/");
+    let own = is_own_output(channel);
     let format = CloudFormat::detect(schema, &channel.message_encoding);
     if requested.contains(&channel.topic) {
         return format
@@ -251,12 +260,13 @@ impl McapReader {
                 truth.instance = column(&decoded, "instance");
             }
             ChannelRole::OwnCloud(format) => {
-                let decoded = self.decode_cloud(format, m, &["semantic", "instance", "cluster"])?;
+                let decoded = self.decode_cloud(format, m, &OWN_LABELS)?;
                 aligned(&decoded)?;
                 let a = &mut frame.annotations;
                 a.semantic = column(&decoded, "semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
                 a.instance = column(&decoded, "instance");
                 a.cluster = column(&decoded, "cluster");
+                a.segment = column(&decoded, "segment");
             }
             ChannelRole::WeakLabels => {
                 let bad =
@@ -343,8 +353,26 @@ impl McapReader {
     }
 
     fn frame_from(&mut self, format: CloudFormat, m: Message<'static>) -> Result<Frame> {
-        let decoded = self.decode_cloud(format, &m, &[])?;
+        // Reading lidarflow's own output as the cloud (`lidarflow eval` does): its labels come along.
+        let own = is_own_output(&m.channel);
+        let decoded = self.decode_cloud(format, &m, if own { &OWN_LABELS } else { &[] })?;
+        let column = |name: &str| {
+            decoded
+                .cloud
+                .labels
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, v)| v.clone())
+        };
+        let mut annotations = Annotations::default();
+        if own {
+            annotations.semantic = column("semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
+            annotations.instance = column("instance");
+            annotations.cluster = column("cluster");
+            annotations.segment = column("segment");
+        }
         let mut frame = Frame::new(self.seq, decoded.stamp_ns, decoded.frame_id, decoded.cloud.points);
+        frame.annotations = annotations;
         frame.layout = decoded.cloud.layout;
         frame.log_time_ns = m.log_time;
         frame.topic = m.channel.topic.clone();

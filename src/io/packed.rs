@@ -281,11 +281,12 @@ pub fn labelled_fields() -> Vec<PackedField> {
         f("semantic", 24, Scalar::U16),
         f("instance", 16, Scalar::U32),
         f("cluster", 20, Scalar::U32),
+        f("segment", 28, Scalar::U32),
     ]
 }
 
 /// Bytes per point of the labelled cloud.
-pub const LABELLED_POINT_STEP: usize = 28;
+pub const LABELLED_POINT_STEP: usize = 32;
 
 /// Where the labels of a labelled cloud come from.
 #[derive(Debug, Clone, Copy)]
@@ -296,6 +297,8 @@ pub struct LabelSource<'a> {
     pub instance: Option<&'a [u32]>,
     /// Cluster id per working point.
     pub cluster: Option<&'a [u32]>,
+    /// Segment id per working point.
+    pub segment: Option<&'a [u32]>,
 }
 
 impl<'a> LabelSource<'a> {
@@ -306,6 +309,7 @@ impl<'a> LabelSource<'a> {
             semantic: a.semantic.as_deref(),
             instance: a.instance.as_deref(),
             cluster: a.cluster.as_deref(),
+            segment: a.segment.as_deref(),
         }
     }
 }
@@ -320,6 +324,7 @@ pub fn encode_labelled(frame: &Frame, labels: LabelSource<'_>, out: &mut [u8]) {
     let semantic = labels.semantic.map(|s| layout.scatter(s, 0));
     let instance = labels.instance.map(|s| layout.scatter(s, 0));
     let cluster = labels.cluster.map(|s| layout.scatter(s, 0));
+    let segment = labels.segment.map(|s| layout.scatter(s, 0));
     for (i, p) in out.chunks_exact_mut(LABELLED_POINT_STEP).enumerate() {
         p[0..4].copy_from_slice(&x[i].to_le_bytes());
         p[4..8].copy_from_slice(&y[i].to_le_bytes());
@@ -329,6 +334,7 @@ pub fn encode_labelled(frame: &Frame, labels: LabelSource<'_>, out: &mut [u8]) {
         p[20..24].copy_from_slice(&cluster.as_ref().map_or(0, |v| v[i]).to_le_bytes());
         p[24..26].copy_from_slice(&semantic.as_ref().map_or(0, |v| v[i]).to_le_bytes());
         p[26..28].fill(0);
+        p[28..32].copy_from_slice(&segment.as_ref().map_or(0, |v| v[i]).to_le_bytes());
     }
 }
 

@@ -18,6 +18,7 @@ pub use expand::ExpandStage;
 pub use geometry::GeometryStage;
 pub use identity::Identity;
 pub use mcap_source::McapSource;
+pub use merge::MergeStage;
 pub use null_sink::NullSink;
 pub use pace::Pace;
 #[cfg(feature = "rerun")]
@@ -63,6 +64,7 @@ operators! {
     drive_log_sink,
     geometry,
     expand,
+    merge,
     bench_source,
     identity,
     null_sink,

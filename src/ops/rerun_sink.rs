@@ -3,7 +3,7 @@
 //!
 //! Entities: `world` carries the class table as a static AnnotationContext and
 //! `world/ego` the ego pose; under `world/ego/lidar`: `points` (coloured by
-//! semantic class id), `clusters`, `instances` and `boxes`; the ground truth
+//! semantic class id), `clusters`, `segments` (the merge's), `instances` and `boxes`; the ground truth
 //! under `world/ego/truth`. Timelines: `frame` (sequence number) and
 //! `sensor_time` (the header stamp). The SDK keeps time per thread; this
 //! sink's own thread sets it.
@@ -21,7 +21,7 @@ use crate::runtime::{NodeBody, Role, Sink};
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "rerun-sink",
     role: Role::Sink,
-    summary: "Logs frames to Rerun: points by class, clusters, instances, predicted and truth boxes, ego pose; timelines frame and sensor_time. Set exactly one of save, spawn, connect.",
+    summary: "Logs frames to Rerun: points by class, clusters, segments, instances, predicted and truth boxes, ego pose; timelines frame and sensor_time. Set exactly one of save, spawn, connect.",
     params: &[
         ParamSpec { name: "save", kind: ParamKind::Path, default: ParamDefault::Value("\"\""), doc: "write a .rrd file (open it with `rerun FILE.rrd`)" },
         ParamSpec { name: "spawn", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "start a Rerun viewer (needs `rerun` on PATH) and stream to it" },
@@ -157,12 +157,15 @@ impl RerunSink {
         }
         rec.log("world/ego/lidar/points", &points)
             .map_err(|e| rerun_err("points", e))?;
-        if let Some(cluster) = &a.cluster {
-            let clusters = Points3D::new(positions.iter().copied())
-                .with_radii([0.03f32])
-                .with_colors(cluster.iter().map(|&c| id_colour(c)));
-            rec.log("world/ego/lidar/clusters", &clusters)
-                .map_err(|e| rerun_err("clusters", e))?;
+        // Clusters and merged segments: each id its own colour.
+        for (layer, ids) in [("clusters", &a.cluster), ("segments", &a.segment)] {
+            if let Some(ids) = ids {
+                let coloured = Points3D::new(positions.iter().copied())
+                    .with_radii([0.03f32])
+                    .with_colors(ids.iter().map(|&c| id_colour(c)));
+                rec.log(format!("world/ego/lidar/{layer}"), &coloured)
+                    .map_err(|e| rerun_err(layer, e))?;
+            }
         }
         if let Some(instance) = &a.instance {
             let members: Vec<usize> = (0..p.len()).filter(|&i| instance[i] != 0).collect();

@@ -45,6 +45,10 @@ print(json.dumps({
     "clusters": len(a.clusters.size) // 4,
     "cluster_sizes_sum": sum(u32(a.clusters.size)),
     "pseudo_labels_sum": sum(u16(a.pseudo_labels)),
+    "segment_sum": sum(u32(a.segment)),
+    "segments": len(a.segments.size) // 4,
+    "segment_sizes_sum": sum(u32(a.segments.size)),
+    "instance_sum": sum(u32(a.instance)),
     "normals_z_first": f32(a.normals)[2:3],
     "ego_translation": list(msg.ego_pose.translation),
 }))

@@ -149,7 +149,7 @@ def replay(input_path, output_path):
         inten = intensity_of(icols)
         if inten is not None and not np.array_equal(inten.view(np.uint32), ocols["intensity"].view(np.uint32)):
             fail("intensity differs from the input")
-        for name, typ in (("semantic", np.uint16), ("instance", np.uint32), ("cluster", np.uint32)):
+        for name, typ in (("semantic", np.uint16), ("instance", np.uint32), ("cluster", np.uint32), ("segment", np.uint32)):
             if name not in ocols or ocols[name].dtype.type != typ or len(ocols[name]) != n:
                 fail(f"label field {name} missing, mistyped or of the wrong length")
     encodings = sorted({so.name for so, _, _, _ in labels} | {so.name for so, _, _, _ in boxes})
@@ -170,7 +170,7 @@ def exact(output_path, expected_path):
         fail(f"labels schema {s.name}, expected {want['labels_schema']}")
     if (stamp, frame_id, m.log_time) != (want["stamp_ns"], want["frame_id"], want["log_time_ns"]):
         fail(f"stamp/frame/log time {stamp}/{frame_id}/{m.log_time}")
-    for name in ("semantic", "instance", "cluster"):
+    for name in ("semantic", "instance", "cluster", "segment"):
         if cols[name].tolist() != want[name]:
             fail(f"{name}: {cols[name].tolist()} != {want[name]}")
     for name in ("x", "y", "z", "intensity"):

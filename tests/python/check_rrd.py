@@ -6,7 +6,8 @@
 `rerun rrd verify` must pass; the recording (read through the SDK's dataframe
 API, on a server bound to 127.0.0.1) must hold, for every expected frame, the
 timelines `frame` and `sensor_time`, the lidar points with exactly the expected
-count and class-id histogram, the truth points and the truth box count; and
+count and class-id histogram, the segments layer (a colour per segment), the
+truth points and the truth box count; and
 `/world` must carry the class table as an AnnotationContext.
 Prints one JSON line; exits 1 with a message on any mismatch.
 """
@@ -49,6 +50,7 @@ def main(path, expected_path):
     classes = rows(ds, "/world/ego/lidar/points", "Points3D:class_ids")
     truth = rows(ds, "/world/ego/truth/points", "Points3D:class_ids")
     boxes = rows(ds, "/world/ego/truth/boxes", "Boxes3D:centers")
+    segments = rows(ds, "/world/ego/lidar/segments", "Points3D:colors")
     for f in want["frames"]:
         seq = f["seq"]
         if seq not in points:
@@ -64,9 +66,13 @@ def main(path, expected_path):
         thist = {str(k): v for k, v in collections.Counter(truth[seq][1]).items()}
         if thist != f["truth_histogram"]:
             fail(f"frame {seq}: truth class ids differ")
+        # One colour per segment id: as many distinct colours as segments (ids hash to colours, rarely alike).
+        colours = segments.get(seq, (None, []))[1]
+        if len(colours) != f["points"] or not (0.9 * f["segments"] <= len(set(colours)) <= f["segments"]):
+            fail(f"frame {seq}: {len(colours)} segment points in {len(set(colours))} colours, expected {f['points']} in {f['segments']}")
         if len(boxes.get(seq, (None, []))[1]) != f["truth_boxes"]:
             fail(f"frame {seq}: {len(boxes.get(seq, (None, []))[1])} truth boxes, expected {f['truth_boxes']}")
-    print(json.dumps({"frames": len(want["frames"]), "entities_checked": 4}))
+    print(json.dumps({"frames": len(want["frames"]), "entities_checked": 5}))
 
 
 if __name__ == "__main__":

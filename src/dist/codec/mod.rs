@@ -188,6 +188,7 @@ pub fn encode(frame: &Frame, ticket: u64, options: EncodeOptions) -> Vec<u8> {
             surface_flags: a.surface_flags.clone(),
             cluster: a.cluster.as_deref().map(column_bytes),
             clusters: (!a.clusters.is_empty()).then(|| cluster_columns(&a.clusters)),
+            segments: (!a.segments.is_empty()).then(|| cluster_columns(&a.segments)),
             pseudo_labels: a.pseudo_labels.as_deref().map(column_bytes),
             segment: a.segment.as_deref().map(column_bytes),
             semantic: a.semantic.as_deref().map(column_bytes),
@@ -296,6 +297,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
             surface_flags: a.surface_flags.map(|b| column("surface_flags", &b, n)).transpose()?,
             cluster: a.cluster.map(|b| column("cluster", &b, n)).transpose()?,
             clusters: a.clusters.map(|c| cluster_stats(&c)).transpose()?.unwrap_or_default(),
+            segments: a.segments.map(|c| cluster_stats(&c)).transpose()?.unwrap_or_default(),
             pseudo_labels: a.pseudo_labels.map(|b| column("pseudo_labels", &b, n)).transpose()?,
             segment: a.segment.map(|b| column("segment", &b, n)).transpose()?,
             semantic: a.semantic.map(|b| column("semantic", &b, n)).transpose()?,
@@ -483,6 +485,19 @@ mod tests {
                 }],
                 pseudo_labels: Some(vec![0, 0, 13, 13, 0]),
                 segment: Some(vec![1, 1, 1, 2, 2]),
+                segments: vec![
+                    ClusterStats {
+                        size: 3,
+                        max: [2.0, 0.0, 1.25],
+                        label: 13,
+                        ..ClusterStats::default()
+                    },
+                    ClusterStats {
+                        size: 2,
+                        mean_intensity: 0.35,
+                        ..ClusterStats::default()
+                    },
+                ],
                 semantic: Some(vec![9, 9, 13, 13, 0]),
                 semantic_score: Some(vec![0.9; 5]),
                 instance: Some(vec![0, 0, 1, 1, 0]),

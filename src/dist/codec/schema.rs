@@ -235,6 +235,9 @@ pub struct AnnotationsMsg {
     /// Predicted boxes.
     #[prost(message, repeated, tag = "12")]
     pub boxes: Vec<BoxMsg>,
+    /// Statistics of the merged segments.
+    #[prost(message, optional, tag = "13")]
+    pub segments: Option<ClusterColumns>,
 }
 
 /// A recorded MCAP message with its channel and schema.

@@ -1,0 +1,318 @@
+//! Merge quality and speed: clusters before and segments after, class and
+//! instance purity, pseudo-label coverage and precision before and after, ms
+//! per frame. On simulated frames of seeds the tuning never saw, on the real
+//! off-road frames (tuning sequences apart from reported ones) and on the
+//! KITTI sweeps (no truth: segments and ms only).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::median;
+use lidarflow::cluster::ExpandConfig;
+use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne};
+use lidarflow::error::{Error, Result};
+use lidarflow::eval::{pseudo_label_quality, purity};
+use lidarflow::frame::{ClassTable, Frame, GroundTruth, PointCloud};
+use lidarflow::geometry::GeometryConfig;
+use lidarflow::merge::{MergeConfig, Term, Thresholds};
+use lidarflow::rng::Rng;
+use lidarflow::sim::{SimConfig, Simulator};
+use lidarflow::weak_labels::{sample_weak_labels, LabelCount};
+
+/// Seeds the outdoor profile was tuned on; never reported.
+pub const TUNING_SEEDS: [u64; 2] = [100, 101];
+/// Seeds reported (never tuned on).
+pub const REPORT_SEEDS: [u64; 4] = [200, 201, 202, 203];
+/// Off-road sequences tuned on; the others are reported.
+pub const OFFROAD_TUNING: [&str; 3] = ["01", "02", "03"];
+
+/// What `lidarflow bench merge` measures.
+#[derive(Debug, Clone)]
+pub struct MergeBench {
+    /// Simulated frames per label count.
+    pub frames: usize,
+    /// Weak labels per frame.
+    pub labels: Vec<usize>,
+    /// Sweep the terms and thresholds on the tuning seeds and sequences instead.
+    pub tune: bool,
+    /// `sequences/` of the off-road data (SemanticKITTI layout).
+    pub offroad: Option<PathBuf>,
+    /// KITTI velodyne sweeps.
+    pub kitti: Vec<PathBuf>,
+}
+
+/// Figures of one configuration over a set of frames.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Quality {
+    /// Clusters per frame (mean).
+    pub clusters: f64,
+    /// Segments per frame (mean).
+    pub segments: f64,
+    /// Points per segment (mean over frames).
+    pub segment_size: f64,
+    /// Share of points whose segment's majority class is theirs.
+    pub class_purity: f64,
+    /// Share of points whose segment's majority instance is theirs.
+    pub instance_purity: f64,
+    /// Pseudo-label coverage and precision of the expansion.
+    pub before: (f64, f64),
+    /// Pseudo-label coverage and precision of the merge.
+    pub after: (f64, f64),
+    /// Merge time per frame, ms (median).
+    pub ms: f64,
+}
+
+/// Frames with geometry and expansion done, ready for merging.
+fn prepared(mut frame: Frame) -> Result<Frame> {
+    lidarflow::geometry::annotate(&mut frame, GeometryConfig::default());
+    lidarflow::cluster::annotate(&mut frame, ExpandConfig::OUTDOOR)?;
+    Ok(frame)
+}
+
+/// `count` simulated frames spread over `seeds`, every fifth frame of each drive.
+pub fn sim_frames(seeds: &[u64], count: usize, labels: usize) -> Result<Vec<Frame>> {
+    let classes = ClassTable::default();
+    let per_seed = count.div_ceil(seeds.len());
+    let mut out = Vec::new();
+    for &seed in seeds {
+        let sim = Simulator::new(
+            SimConfig {
+                seed,
+                frames: (per_seed * 5) as u64,
+                labels: LabelCount::Count(labels),
+                ..Default::default()
+            },
+            &classes,
+        );
+        for i in 0..per_seed {
+            if out.len() < count {
+                out.push(prepared(sim.frame(i as u64 * 5))?);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// A sweep without its no-return points (exactly 0, 0, 0), with truth when labels are given.
+fn real_frame(bin: &Path, label: Option<&Path>, weak: usize, seed: u64) -> Result<Frame> {
+    let classes = ClassTable::default();
+    let cloud = read_velodyne(bin)?;
+    let truth = label
+        .map(|l| read_semantic_labels(l, cloud.len(), &classes))
+        .transpose()?;
+    let keep: Vec<usize> = (0..cloud.len())
+        .filter(|&i| cloud.x[i] != 0.0 || cloud.y[i] != 0.0 || cloud.z[i] != 0.0)
+        .collect();
+    let mut points = PointCloud::with_capacity(keep.len());
+    for &i in &keep {
+        points.push(cloud.x[i], cloud.y[i], cloud.z[i], cloud.intensity[i]);
+    }
+    let mut frame = Frame::new(0, 0, "velo_link", points);
+    if let Some((semantic, instance)) = truth {
+        let semantic: Vec<u16> = keep.iter().map(|&i| semantic[i]).collect();
+        let instance: Vec<u32> = keep.iter().map(|&i| instance[i]).collect();
+        frame.weak_labels = sample_weak_labels(&semantic, weak, &mut Rng::new(seed, 7));
+        frame.truth = Some(GroundTruth {
+            semantic: Some(semantic),
+            instance: Some(instance),
+            ..Default::default()
+        });
+    }
+    prepared(frame)
+}
+
+/// The off-road frames of `sequences` under `root`, `weak` labels each.
+pub fn offroad_frames(root: &Path, sequences: &[&str], weak: usize) -> Result<Vec<Frame>> {
+    let mut out = Vec::new();
+    for seq in sequences {
+        let dir = root.join(seq).join("velodyne");
+        let mut bins: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .map_err(|e| Error::file(&dir, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "bin"))
+            .collect();
+        bins.sort();
+        for (k, bin) in bins.iter().enumerate() {
+            let label = root
+                .join(seq)
+                .join("labels")
+                .join(bin.file_stem().unwrap())
+                .with_extension("label");
+            out.push(real_frame(bin, Some(&label), weak, k as u64)?);
+        }
+    }
+    Ok(out)
+}
+
+/// The sequences found under the off-road root, sorted.
+pub fn offroad_sequences(root: &Path) -> Result<Vec<String>> {
+    let mut seqs: Vec<String> = std::fs::read_dir(root)
+        .map_err(|e| Error::file(root, e))?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().join("velodyne").is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    seqs.sort();
+    Ok(seqs)
+}
+
+/// Merge every frame with `config` and measure.
+pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
+    let classes = ClassTable::default();
+    let mut q = Quality::default();
+    let mut times = Vec::new();
+    let (mut points, mut truth_points) = (0usize, 0usize);
+    let (mut cp, mut ip, mut cb, mut pb, mut ca, mut pa) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for f in frames {
+        let mut f = f.clone();
+        let before = f.annotations.pseudo_labels.clone().unwrap_or_default();
+        let t = Instant::now();
+        lidarflow::merge::annotate(&mut f, config, &classes)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        let a = &f.annotations;
+        let n = f.len();
+        points += n;
+        q.clusters += a.clusters.len() as f64 / frames.len() as f64;
+        q.segments += a.segments.len() as f64 / frames.len() as f64;
+        q.segment_size += n as f64 / a.segments.len().max(1) as f64 / frames.len() as f64;
+        let Some(truth) = &f.truth else { continue };
+        let (Some(semantic), Some(instance)) = (&truth.semantic, &truth.instance) else {
+            continue;
+        };
+        truth_points += n;
+        let segment = a.segment.as_ref().expect("merge sets segments");
+        let classes32: Vec<u32> = semantic.iter().map(|&c| c as u32).collect();
+        cp += purity(segment, &classes32) * n as f64;
+        ip += purity(segment, instance) * n as f64;
+        let (c, p) = pseudo_label_quality(&before, semantic);
+        cb += c * n as f64;
+        pb += p * n as f64;
+        let (c, p) = pseudo_label_quality(a.pseudo_labels.as_ref().unwrap(), semantic);
+        ca += c * n as f64;
+        pa += p * n as f64;
+    }
+    let _ = points;
+    let t = truth_points.max(1) as f64;
+    Ok(Quality {
+        class_purity: cp / t,
+        instance_purity: ip / t,
+        before: (cb / t, pb / t),
+        after: (ca / t, pa / t),
+        ms: median(times),
+        ..q
+    })
+}
+
+fn header() -> String {
+    format!(
+        "{:<30} {:>6} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7}\n",
+        "set", "labels", "clusters", "segments", "pts/seg", "class-p", "inst-p", "cov0", "cov", "prec", "ms"
+    )
+}
+
+fn row(name: &str, labels: usize, q: &Quality) -> String {
+    format!(
+        "{:<30} {:>6} {:>9.0} {:>9.0} {:>8.1} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>7.2}\n",
+        name,
+        labels,
+        q.clusters,
+        q.segments,
+        q.segment_size,
+        q.class_purity,
+        q.instance_purity,
+        q.before.0,
+        q.after.0,
+        q.after.1,
+        q.ms
+    )
+}
+
+/// The two term sets every report compares.
+fn profiles() -> [(&'static str, MergeConfig); 2] {
+    [
+        ("paper terms", MergeConfig::paper()),
+        ("outdoor (ours)", MergeConfig::outdoor()),
+    ]
+}
+
+fn sweep(frames: &[Frame], labels: usize, name: &str, out: &mut String) -> Result<()> {
+    let sets: [&[Term]; 6] = [
+        &Term::PAPER,
+        &[Term::Color, Term::Step],
+        &[Term::Color, Term::Continuity, Term::Step],
+        &[Term::Color, Term::Iou, Term::Step],
+        &[Term::Color, Term::Iou, Term::Continuity, Term::Step],
+        &Term::ALL,
+    ];
+    for terms in sets {
+        for (merge, seed) in [(1.25, 1.5), (1.35, 1.5), (1.45, 1.55), (1.5, 1.7)] {
+            for step in [0.05, 0.1] {
+                let mut c = MergeConfig::outdoor();
+                c.similarity.terms = terms.to_vec();
+                c.similarity.step_scale = step;
+                c.thresholds = Thresholds { merge, seed };
+                let q = evaluate(frames, &c)?;
+                let names: Vec<&str> = terms.iter().map(|t| t.name()).collect();
+                let label = format!("{name} {} {merge}/{seed} s{step}", names.join("+"));
+                out.push_str(&row(&label, labels, &q));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The report (or, with `tune`, the sweep on the tuning data).
+pub fn run(b: &MergeBench) -> Result<String> {
+    let mut out = String::new();
+    if b.tune {
+        out += &format!("merge --tune: seeds {TUNING_SEEDS:?}, off-road sequences {OFFROAD_TUNING:?}\n");
+        out += &header();
+        let frames = sim_frames(&TUNING_SEEDS, b.frames, 20)?;
+        sweep(&frames, 20, "sim", &mut out)?;
+        if let Some(root) = &b.offroad {
+            let frames = offroad_frames(root, &OFFROAD_TUNING, 20)?;
+            sweep(&frames, 20, "offroad", &mut out)?;
+        }
+        return Ok(out);
+    }
+    out += &format!(
+        "merge: simulated seeds {REPORT_SEEDS:?} (tuned on {TUNING_SEEDS:?}), {} frames per row\n",
+        b.frames
+    );
+    out += &header();
+    for &labels in &b.labels {
+        let frames = sim_frames(&REPORT_SEEDS, b.frames, labels)?;
+        for (name, config) in profiles() {
+            out += &row(&format!("sim, {name}"), labels, &evaluate(&frames, &config)?);
+        }
+    }
+    if let Some(root) = &b.offroad {
+        let report: Vec<String> = offroad_sequences(root)?
+            .into_iter()
+            .filter(|s| !OFFROAD_TUNING.contains(&s.as_str()))
+            .collect();
+        let report: Vec<&str> = report.iter().map(String::as_str).collect();
+        out += &format!("\noff-road sequences {report:?} (tuned on {OFFROAD_TUNING:?}), every frame\n");
+        out += &header();
+        for &labels in &b.labels {
+            let frames = offroad_frames(root, &report, labels)?;
+            for (name, config) in profiles() {
+                out += &row(&format!("offroad, {name}"), labels, &evaluate(&frames, &config)?);
+            }
+        }
+    }
+    if !b.kitti.is_empty() {
+        out += "\nKITTI sweeps (no truth: segments and ms only)\n";
+        out += &header();
+        for path in &b.kitti {
+            let frames = vec![real_frame(path, None, 0, 0)?];
+            let name = path
+                .file_name()
+                .map_or("kitti".into(), |n| n.to_string_lossy().into_owned());
+            for (pname, config) in profiles() {
+                out += &row(&format!("{name}, {pname}"), 0, &evaluate(&frames, &config)?);
+            }
+        }
+    }
+    Ok(out)
+}

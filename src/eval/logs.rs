@@ -1,0 +1,314 @@
+//! `lidarflow eval`: a pipeline's output log against a drive log's truth.
+//!
+//! Frames are paired by header stamp and frame id (the sensor), not by log
+//! time: an output written later, by another process, or from a replay at a
+//! different rate still pairs. Frames on one side only are counted and named.
+//! Points whose truth is unlabelled (class 0) are ignored, as in SemanticKITTI.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::instances::{masks_from_ids, mean_ap, InstanceMask};
+use super::{purity, Confusion};
+use crate::error::{Error, Result};
+use crate::frame::{ClassTable, Frame};
+use crate::io::mcap_reader::{McapReader, ReadOptions};
+
+/// How the two files' frames paired.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Pairing {
+    /// Labelled frames in the prediction file.
+    pub predicted: usize,
+    /// Frames with per-point truth in the truth file.
+    pub truth: usize,
+    /// Frames found in both.
+    pub paired: usize,
+    /// Header stamps (ns) of truth frames the prediction lacks.
+    pub missing_in_prediction: Vec<u64>,
+    /// Header stamps (ns) of predicted frames the truth lacks.
+    pub missing_in_truth: Vec<u64>,
+}
+
+/// Semantic segmentation figures.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Semantic {
+    /// Mean IoU over the classes present in the truth (the JSON key `miou`).
+    pub miou: f64,
+    /// Share of (non-ignored) points predicted right.
+    pub accuracy: f64,
+    /// IoU per class name, classes present in the truth.
+    pub iou: BTreeMap<String, f64>,
+    /// `confusion[truth][predicted]` over the class ids.
+    pub confusion: Vec<Vec<u64>>,
+}
+
+/// Segment figures (when the prediction has segments).
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Segments {
+    /// Share of points whose segment's majority class is theirs.
+    pub class_purity: f64,
+    /// Share of points whose segment's majority truth instance is theirs.
+    pub instance_purity: f64,
+    /// Segments per frame (mean).
+    pub per_frame: f64,
+}
+
+/// Pseudo-label figures of the `semantic` column (which holds the pseudo
+/// labels until a network stage predicts classes).
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct PseudoLabels {
+    /// Share of (non-ignored) points with a label.
+    pub coverage: f64,
+    /// Share of those labelled right.
+    pub precision: f64,
+}
+
+/// Instance figures: AP at mask IoU 0.5 and 0.25 (ScanNet-style).
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Instances {
+    /// Mean AP at IoU 0.5 over the classes with truth instances (`None` when there are none).
+    pub ap50: Option<f64>,
+    /// Mean AP at IoU 0.25.
+    pub ap25: Option<f64>,
+    /// AP at 0.5 per class name.
+    pub ap50_per_class: BTreeMap<String, f64>,
+    /// Predicted and truth instances counted.
+    pub predicted: usize,
+    /// Truth instances.
+    pub truth: usize,
+}
+
+/// Every figure of one evaluation.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Report {
+    /// The prediction file.
+    pub prediction: String,
+    /// The truth file.
+    pub truth: String,
+    /// How the frames paired.
+    pub frames: Pairing,
+    /// Points evaluated (truth not unlabelled).
+    pub points: u64,
+    /// Semantic segmentation.
+    pub semantic: Semantic,
+    /// Segments, when the prediction has them.
+    pub segments: Option<Segments>,
+    /// Pseudo labels.
+    pub pseudo_labels: PseudoLabels,
+    /// Instances.
+    pub instances: Instances,
+}
+
+fn read_all(reader: &mut McapReader) -> Result<Vec<Frame>> {
+    let mut frames = Vec::new();
+    while let Some(f) = reader.next_frame()? {
+        frames.push(f);
+    }
+    Ok(frames)
+}
+
+/// Evaluate the labels on `labels_topic` of `prediction` against the truth in `truth`.
+pub fn evaluate_logs(prediction: &Path, truth: &Path, labels_topic: &str, classes: &ClassTable) -> Result<Report> {
+    let options = ReadOptions {
+        topics: vec![labels_topic.to_string()],
+        ..ReadOptions::default()
+    };
+    let mut reader = McapReader::open(prediction, options).map_err(|e| {
+        Error::Decode(format!(
+            "{}: no lidarflow labels to evaluate (topic '{labels_topic}'; is it an mcap-sink output?): {e}",
+            prediction.display()
+        ))
+    })?;
+    let predicted = read_all(&mut reader)?;
+    let truth_frames: Vec<Frame> = McapReader::open(truth, ReadOptions::default())
+        .and_then(|mut r| read_all(&mut r))
+        .map_err(|e| Error::Decode(format!("{}: cannot read the truth frames: {e}", truth.display())))?
+        .into_iter()
+        .filter(|f| f.truth.as_ref().is_some_and(|t| t.semantic.is_some()))
+        .collect();
+    if truth_frames.is_empty() {
+        return Err(Error::Decode(format!(
+            "{}: no frame has per-point truth labels (a `…/truth/labels` topic, as `lidarflow simulate` and `convert kitti` write)",
+            truth.display()
+        )));
+    }
+    evaluate_frames(&predicted, &truth_frames, classes, prediction, truth)
+}
+
+/// Evaluate paired frames; `prediction` and `truth` name the files in messages.
+pub fn evaluate_frames(
+    predicted: &[Frame],
+    truth_frames: &[Frame],
+    classes: &ClassTable,
+    prediction: &Path,
+    truth: &Path,
+) -> Result<Report> {
+    let key = |f: &Frame| (f.stamp_ns, f.frame_id.clone());
+    let truth_by_key: HashMap<(u64, String), &Frame> = truth_frames.iter().map(|f| (key(f), f)).collect();
+    let predicted_keys: HashSet<(u64, String)> = predicted.iter().map(key).collect();
+    let mut pairing = Pairing {
+        predicted: predicted.len(),
+        truth: truth_frames.len(),
+        ..Pairing::default()
+    };
+    pairing.missing_in_prediction = truth_frames
+        .iter()
+        .filter(|f| !predicted_keys.contains(&key(f)))
+        .map(|f| f.stamp_ns)
+        .collect();
+    let mut confusion = Confusion::new(classes.len());
+    let (mut points, mut correct, mut labelled, mut labelled_right) = (0u64, 0u64, 0u64, 0u64);
+    let (mut class_pure, mut instance_pure, mut segment_points, mut segments, mut segment_frames) =
+        (0.0, 0.0, 0u64, 0usize, 0usize);
+    let (mut masks_pred, mut masks_truth): (Vec<InstanceMask>, Vec<InstanceMask>) = (Vec::new(), Vec::new());
+    for p in predicted {
+        let Some(t) = truth_by_key.get(&key(p)) else {
+            pairing.missing_in_truth.push(p.stamp_ns);
+            continue;
+        };
+        let gt = t.truth.as_ref().expect("filtered to frames with truth");
+        let truth_semantic = gt.semantic.as_ref().expect("filtered to frames with semantic truth");
+        if p.len() != truth_semantic.len() {
+            return Err(Error::Decode(format!(
+                "{} vs {}: the frame stamped {} ({}) has {} predicted points but {} truth points",
+                prediction.display(),
+                truth.display(),
+                p.stamp_ns,
+                p.frame_id,
+                p.len(),
+                truth_semantic.len()
+            )));
+        }
+        let frame_index = pairing.paired;
+        pairing.paired += 1;
+        let zeros16 = vec![0u16; p.len()];
+        let zeros32 = vec![0u32; p.len()];
+        let semantic = p.annotations.semantic.as_deref().unwrap_or(&zeros16);
+        confusion.add(truth_semantic, semantic, 0);
+        // Unlabelled truth is ignored everywhere.
+        let kept: Vec<usize> = (0..p.len()).filter(|&i| truth_semantic[i] != 0).collect();
+        let truth_kept: Vec<u16> = kept.iter().map(|&i| truth_semantic[i]).collect();
+        let pred_kept: Vec<u16> = kept.iter().map(|&i| semantic[i]).collect();
+        points += kept.len() as u64;
+        correct += truth_kept.iter().zip(&pred_kept).filter(|(t, p)| t == p).count() as u64;
+        labelled += pred_kept.iter().filter(|&&c| c != 0).count() as u64;
+        labelled_right += truth_kept
+            .iter()
+            .zip(&pred_kept)
+            .filter(|(t, p)| **p != 0 && t == p)
+            .count() as u64;
+        if let Some(segment) = p.annotations.segment.as_deref().filter(|s| s.iter().any(|&v| v != 0)) {
+            let seg: Vec<u32> = kept.iter().map(|&i| segment[i]).collect();
+            let cls: Vec<u32> = truth_kept.iter().map(|&c| c as u32).collect();
+            let truth_instance = gt.instance.as_deref().unwrap_or(&zeros32);
+            let inst: Vec<u32> = kept.iter().map(|&i| truth_instance[i]).collect();
+            class_pure += purity(&seg, &cls) * kept.len() as f64;
+            instance_pure += purity(&seg, &inst) * kept.len() as f64;
+            segment_points += kept.len() as u64;
+            segments += segment.iter().filter(|&&s| s != 0).collect::<HashSet<_>>().len();
+            segment_frames += 1;
+        }
+        let instance = p.annotations.instance.as_deref().unwrap_or(&zeros32);
+        masks_pred.extend(masks_from_ids(frame_index, instance, semantic));
+        if let Some(truth_instance) = gt.instance.as_deref() {
+            masks_truth.extend(masks_from_ids(frame_index, truth_instance, truth_semantic));
+        }
+    }
+    let name = |c: usize| classes.get(c as u16).map_or(c.to_string(), |i| i.name.clone());
+    let present: Vec<usize> = (1..classes.len())
+        .filter(|&c| confusion.counts[c].iter().sum::<u64>() > 0)
+        .collect();
+    let iou: BTreeMap<String, f64> = present
+        .iter()
+        .filter_map(|&c| confusion.iou(c).map(|v| (name(c), v)))
+        .collect();
+    let miou = if iou.is_empty() {
+        0.0
+    } else {
+        iou.values().sum::<f64>() / iou.len() as f64
+    };
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 0.0 };
+    let (ap50, per_class) = mean_ap(&masks_pred, &masks_truth, 0.5);
+    let (ap25, _) = mean_ap(&masks_pred, &masks_truth, 0.25);
+    Ok(Report {
+        prediction: prediction.display().to_string(),
+        truth: truth.display().to_string(),
+        frames: pairing,
+        points,
+        semantic: Semantic {
+            miou,
+            accuracy: ratio(correct as f64, points as f64),
+            iou,
+            confusion: confusion.counts.clone(),
+        },
+        segments: (segment_frames > 0).then(|| Segments {
+            class_purity: ratio(class_pure, segment_points as f64),
+            instance_purity: ratio(instance_pure, segment_points as f64),
+            per_frame: ratio(segments as f64, segment_frames as f64),
+        }),
+        pseudo_labels: PseudoLabels {
+            coverage: ratio(labelled as f64, points as f64),
+            precision: ratio(labelled_right as f64, labelled as f64),
+        },
+        instances: Instances {
+            ap50,
+            ap25,
+            ap50_per_class: per_class.into_iter().map(|(c, v)| (name(c as usize), v)).collect(),
+            predicted: masks_pred.len(),
+            truth: masks_truth.len(),
+        },
+    })
+}
+
+impl Report {
+    /// The report as a table for the terminal.
+    pub fn table(&self) -> String {
+        let f = &self.frames;
+        let mut out = format!(
+            "frames: {} paired ({} predicted, {} with truth)\n",
+            f.paired, f.predicted, f.truth
+        );
+        if !f.missing_in_prediction.is_empty() {
+            out += &format!(
+                "  missing in the prediction: {} (stamps {:?})\n",
+                f.missing_in_prediction.len(),
+                f.missing_in_prediction
+            );
+        }
+        if !f.missing_in_truth.is_empty() {
+            out += &format!(
+                "  missing in the truth: {} (stamps {:?})\n",
+                f.missing_in_truth.len(),
+                f.missing_in_truth
+            );
+        }
+        out += &format!(
+            "points evaluated: {} (truth not unlabelled)\n\nsemantic: mIoU {:.4}, accuracy {:.4}\n",
+            self.points, self.semantic.miou, self.semantic.accuracy
+        );
+        for (class, iou) in &self.semantic.iou {
+            out += &format!("  {class:<16} IoU {iou:.4}\n");
+        }
+        if let Some(s) = &self.segments {
+            out += &format!(
+                "segments: {:.1} per frame, class purity {:.4}, instance purity {:.4}\n",
+                s.per_frame, s.class_purity, s.instance_purity
+            );
+        }
+        out += &format!(
+            "pseudo labels: coverage {:.4}, precision {:.4}\n",
+            self.pseudo_labels.coverage, self.pseudo_labels.precision
+        );
+        let ap = |v: Option<f64>| v.map_or("n/a (no truth instances)".to_string(), |v| format!("{v:.4}"));
+        out += &format!(
+            "instances: AP50 {}, AP25 {} ({} predicted, {} in the truth)\n",
+            ap(self.instances.ap50),
+            ap(self.instances.ap25),
+            self.instances.predicted,
+            self.instances.truth
+        );
+        out
+    }
+}

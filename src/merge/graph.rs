@@ -1,0 +1,240 @@
+//! The cluster graph: which region-expansion clusters touch, and how.
+//!
+//! Two clusters are adjacent when a k-NN edge joins a point of one to a point
+//! of the other. Each adjacency keeps the number of joining edges (boundary
+//! strength), the mean |cos| of the normal angle across them and the mean
+//! distance of a neighbour from the point's tangent plane (the step between
+//! the two surfaces). One pass over the k-NN graph, cluster by cluster, in
+//! parallel: a per-thread stamp array collects each cluster's neighbours
+//! without hashing or sorting the edges.
+
+use rayon::prelude::*;
+
+use crate::frame::{KnnGraph, PointCloud};
+
+/// One adjacency of the cluster graph, `a < b` (cluster ids from 1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClusterEdge {
+    /// The lower cluster id.
+    pub a: u32,
+    /// The higher cluster id.
+    pub b: u32,
+    /// k-NN edges joining the two, either direction.
+    pub edges: u32,
+    /// Mean |cos| of the angle between the normals at the two ends.
+    pub mean_cos: f32,
+    /// Mean distance of a neighbour from the point's tangent plane, metres.
+    pub mean_offset: f32,
+}
+
+/// The adjacencies of a frame's clusters; see the module docs.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ClusterGraph {
+    /// Number of clusters (ids `1..=clusters`).
+    pub clusters: usize,
+    /// Every adjacency once, in a deterministic order.
+    pub edges: Vec<ClusterEdge>,
+    /// k-NN edges leaving each cluster for another, `cross[id - 1]`.
+    pub cross: Vec<u32>,
+    offsets: Vec<u32>,
+    incident: Vec<u32>,
+}
+
+impl ClusterGraph {
+    /// A graph of `clusters` clusters with these adjacencies (each pair once,
+    /// `a < b`) and cross-edge counts per cluster.
+    pub fn from_edges(clusters: usize, edges: Vec<ClusterEdge>, cross: Vec<u32>) -> Self {
+        assert_eq!(cross.len(), clusters, "one cross-edge count per cluster");
+        // Counts at index `id`, then an inclusive prefix sum: cluster `id`'s edges are `offsets[id - 1]..offsets[id]`.
+        let mut offsets = vec![0u32; clusters + 1];
+        for e in &edges {
+            assert!(
+                e.a < e.b && e.b as usize <= clusters,
+                "edge {}-{} out of range",
+                e.a,
+                e.b
+            );
+            offsets[e.a as usize] += 1;
+            offsets[e.b as usize] += 1;
+        }
+        for i in 1..offsets.len() {
+            offsets[i] += offsets[i - 1];
+        }
+        let mut fill = offsets.clone();
+        let mut incident = vec![0u32; offsets[clusters] as usize];
+        for (k, e) in edges.iter().enumerate() {
+            for c in [e.a, e.b] {
+                let slot = &mut fill[c as usize - 1];
+                incident[*slot as usize] = k as u32;
+                *slot += 1;
+            }
+        }
+        Self {
+            clusters,
+            edges,
+            cross,
+            offsets,
+            incident,
+        }
+    }
+
+    /// The indices into [`ClusterGraph::edges`] of the adjacencies of cluster `id`.
+    pub fn incident(&self, id: u32) -> &[u32] {
+        let i = id as usize - 1;
+        &self.incident[self.offsets[i] as usize..self.offsets[i + 1] as usize]
+    }
+
+    /// The adjacency of clusters `a` and `b`, when they touch.
+    pub fn edge(&self, a: u32, b: u32) -> Option<&ClusterEdge> {
+        let (a, b) = (a.min(b), a.max(b));
+        self.incident(a)
+            .iter()
+            .map(|&e| &self.edges[e as usize])
+            .find(|e| e.a == a && e.b == b)
+    }
+}
+
+/// Directed counts from one cluster to a neighbour.
+#[derive(Debug, Clone, Copy)]
+struct Directed {
+    to: u32,
+    edges: u32,
+    cos_sum: f32,
+    offset_sum: f32,
+}
+
+/// Build the cluster graph of `cluster` (ids from 1, `clusters` of them) over
+/// the `k` nearest neighbours of each point in `knn` (at most its own k).
+pub fn cluster_graph(
+    knn: &KnnGraph,
+    k: usize,
+    cluster: &[u32],
+    clusters: usize,
+    normals: &[[f32; 3]],
+    points: &PointCloud,
+) -> ClusterGraph {
+    let n = cluster.len();
+    let k = k.clamp(1, knn.k.max(1)).min(knn.k);
+    // Points grouped by cluster (counting sort), so each cluster's points are a range.
+    // Counts at index `id`, then an inclusive prefix sum: cluster `id` is `start[id - 1]..start[id]`.
+    let mut start = vec![0u32; clusters + 1];
+    for &c in cluster {
+        start[c as usize] += 1;
+    }
+    for i in 1..start.len() {
+        start[i] += start[i - 1];
+    }
+    let mut fill = start.clone();
+    let mut members = vec![0u32; n];
+    for (i, &c) in cluster.iter().enumerate() {
+        let slot = &mut fill[c as usize - 1];
+        members[*slot as usize] = i as u32;
+        *slot += 1;
+    }
+    // Directed neighbour lists per cluster, each sorted by neighbour id, in CSR
+    // form: chunks of clusters in parallel, each with its own stamp array.
+    const CHUNK: usize = 512;
+    let chunks: Vec<(Vec<u32>, Vec<Directed>)> = (0..clusters.div_ceil(CHUNK))
+        .into_par_iter()
+        .map_init(
+            || vec![u32::MAX; clusters],
+            |slot, chunk| {
+                let (lo, hi) = (chunk * CHUNK, ((chunk + 1) * CHUNK).min(clusters));
+                let mut counts = Vec::with_capacity(hi - lo);
+                let mut flat: Vec<Directed> = Vec::new();
+                for c in lo..hi {
+                    let id = c as u32 + 1;
+                    let first = flat.len();
+                    for &i in &members[start[c] as usize..start[c + 1] as usize] {
+                        let i = i as usize;
+                        let (ni, pi) = (normals[i], points.position(i));
+                        for &j in &knn.indices[i * knn.k..i * knn.k + k] {
+                            let j = j as usize;
+                            let cj = cluster[j];
+                            if cj == id {
+                                continue;
+                            }
+                            let nj = normals[j];
+                            let pj = points.position(j);
+                            let cos = (ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2]).abs();
+                            let offset =
+                                (ni[0] * (pj[0] - pi[0]) + ni[1] * (pj[1] - pi[1]) + ni[2] * (pj[2] - pi[2])).abs();
+                            let s = &mut slot[cj as usize - 1];
+                            if *s == u32::MAX {
+                                *s = flat.len() as u32;
+                                flat.push(Directed {
+                                    to: cj,
+                                    edges: 0,
+                                    cos_sum: 0.0,
+                                    offset_sum: 0.0,
+                                });
+                            }
+                            let d = &mut flat[*s as usize];
+                            d.edges += 1;
+                            d.cos_sum += cos;
+                            d.offset_sum += offset;
+                        }
+                    }
+                    let list = &mut flat[first..];
+                    for d in list.iter() {
+                        slot[d.to as usize - 1] = u32::MAX;
+                    }
+                    list.sort_unstable_by_key(|d| d.to);
+                    counts.push((flat.len() - first) as u32);
+                }
+                (counts, flat)
+            },
+        )
+        .collect();
+    // Each cluster's list, found in its chunk without copying the chunks together.
+    let chunk_starts: Vec<Vec<u32>> = chunks
+        .iter()
+        .map(|(counts, _)| {
+            let mut starts = Vec::with_capacity(counts.len() + 1);
+            starts.push(0u32);
+            for n in counts {
+                starts.push(starts.last().unwrap() + n);
+            }
+            starts
+        })
+        .collect();
+    let list_of = |c: usize| {
+        let (chunk, i) = (c / CHUNK, c % CHUNK);
+        let starts = &chunk_starts[chunk];
+        &chunks[chunk].1[starts[i] as usize..starts[i + 1] as usize]
+    };
+    let cross: Vec<u32> = (0..clusters)
+        .into_par_iter()
+        .map(|c| list_of(c).iter().map(|d| d.edges).sum())
+        .collect();
+    // Undirected: (a, b) from a's list plus b's count back; pairs seen from b's side only are kept too.
+    let back = |from: u32, to: u32| -> Option<Directed> {
+        let list = list_of(from as usize - 1);
+        list.binary_search_by_key(&to, |d| d.to).ok().map(|i| list[i])
+    };
+    // In the order of the lower cluster of each first sighting: deterministic, no sort needed.
+    let edges: Vec<ClusterEdge> = (0..clusters)
+        .into_par_iter()
+        .flat_map_iter(|c| {
+            let id = c as u32 + 1;
+            list_of(c).iter().filter_map(move |d| {
+                let other = back(d.to, id);
+                if d.to < id && other.is_some() {
+                    return None; // counted from the lower id
+                }
+                let (e, cs, os) = match other {
+                    Some(o) => (d.edges + o.edges, d.cos_sum + o.cos_sum, d.offset_sum + o.offset_sum),
+                    None => (d.edges, d.cos_sum, d.offset_sum),
+                };
+                Some(ClusterEdge {
+                    a: id.min(d.to),
+                    b: id.max(d.to),
+                    edges: e,
+                    mean_cos: cs / e as f32,
+                    mean_offset: os / e as f32,
+                })
+            })
+        })
+        .collect();
+    ClusterGraph::from_edges(clusters, edges, cross)
+}

@@ -1,0 +1,219 @@
+//! Algorithm 1 at cluster level: region growing over the cluster graph.
+//!
+//! Seeds are first every cluster holding a weak label (their segments grow
+//! together, breadth first, so no click races ahead of another), then every
+//! other cluster from the largest down. A popped seed looks at its adjacent
+//! clusters: Condition 3 (S ≥ `merge`) puts an unassigned neighbour in the
+//! seed's segment, Condition 4 (S ≥ `seed`) also makes it a seed. When two
+//! growing segments meet across an adjacency that passes Condition 4, a
+//! union-find joins them. Segments carrying different weak labels never join.
+
+use super::graph::ClusterGraph;
+use super::similarity::{appearance_agreement, Appearance, ClusterExtras, Pair, SimilarityConfig, Term};
+use crate::frame::ClusterStats;
+
+/// Condition 3 and Condition 4 thresholds on S ∈ [0, 2].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Thresholds {
+    /// Condition 3: a neighbour at least this similar joins the segment (paper: 1.25).
+    pub merge: f32,
+    /// Condition 4: a neighbour at least this similar also grows it further (paper: 1.5).
+    pub seed: f32,
+}
+
+/// Segments of a frame's clusters.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Segmentation {
+    /// Segment id of each cluster (`of_cluster[id - 1]`), compact from 1.
+    pub of_cluster: Vec<u32>,
+    /// Weak label of each segment (`labels[segment - 1]`), 0 when none.
+    pub labels: Vec<u16>,
+}
+
+impl Segmentation {
+    /// Number of segments.
+    pub fn segments(&self) -> usize {
+        self.labels.len()
+    }
+}
+
+/// Running sums of a segment's appearance.
+#[derive(Debug, Clone, Copy, Default)]
+struct AppearanceSums {
+    intensity: f64,
+    rgb: Option<[f64; 3]>,
+    points: f64,
+}
+
+impl AppearanceSums {
+    fn of(a: Appearance, points: u32) -> Self {
+        let w = points.max(1) as f64;
+        Self {
+            intensity: a.intensity as f64 * w,
+            rgb: a.rgb.map(|c| c.map(|v| v as f64 * w)),
+            points: w,
+        }
+    }
+
+    fn add(&mut self, other: &Self) {
+        self.intensity += other.intensity;
+        self.rgb = match (self.rgb, other.rgb) {
+            (Some(a), Some(b)) => Some([a[0] + b[0], a[1] + b[1], a[2] + b[2]]),
+            _ => None,
+        };
+        self.points += other.points;
+    }
+
+    fn mean(&self) -> Appearance {
+        Appearance {
+            intensity: (self.intensity / self.points) as f32,
+            rgb: self.rgb.map(|c| c.map(|v| (v / self.points) as f32)),
+        }
+    }
+}
+
+struct UnionFind {
+    parent: Vec<u32>,
+    label: Vec<u16>,
+    appearance: Vec<AppearanceSums>,
+}
+
+impl UnionFind {
+    fn find(&mut self, mut x: u32) -> u32 {
+        while self.parent[x as usize] != x {
+            let up = self.parent[self.parent[x as usize] as usize];
+            self.parent[x as usize] = up;
+            x = up;
+        }
+        x
+    }
+
+    /// Whether labels `a` and `b` may share a segment.
+    fn compatible(a: u16, b: u16) -> bool {
+        a == 0 || b == 0 || a == b
+    }
+
+    /// Join the sets of `a` and `b` unless their labels conflict; true when joined (or already one).
+    fn union(&mut self, a: u32, b: u32) -> bool {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra == rb {
+            return true;
+        }
+        let (la, lb) = (self.label[ra as usize], self.label[rb as usize]);
+        if !Self::compatible(la, lb) {
+            return false;
+        }
+        let (root, child) = (ra.min(rb), ra.max(rb));
+        self.parent[child as usize] = root;
+        self.label[root as usize] = la.max(lb);
+        let moved = self.appearance[child as usize];
+        self.appearance[root as usize].add(&moved);
+        true
+    }
+}
+
+/// Grow segments over `graph`; see the module docs. `classes[id - 1]` is a
+/// cluster's class distribution, when a network has given them.
+pub fn grow(
+    graph: &ClusterGraph,
+    stats: &[ClusterStats],
+    extras: &[ClusterExtras],
+    classes: Option<&[Vec<f32>]>,
+    similarity: &SimilarityConfig,
+    thresholds: Thresholds,
+) -> Segmentation {
+    let n = graph.clusters;
+    assert_eq!(stats.len(), n, "one statistics entry per cluster");
+    let mut sets = UnionFind {
+        parent: (0..n as u32).collect(),
+        label: stats.iter().map(|s| s.label).collect(),
+        appearance: stats
+            .iter()
+            .zip(extras)
+            .map(|(s, e)| AppearanceSums::of(Appearance::of(s, e), s.size))
+            .collect(),
+    };
+    let mut assigned = vec![false; n];
+    // S of a neighbour: M_color against the whole growing segment's appearance
+    // (so a chain of small steps cannot drift from road to sidewalk), the
+    // other terms between the two clusters.
+    let score = |sets: &mut UnionFind, s: usize, other: usize, e: usize| {
+        let edge = &graph.edges[e];
+        let (a, b) = (edge.a as usize - 1, edge.b as usize - 1);
+        let pair = Pair {
+            edge,
+            stats: (&stats[a], &stats[b]),
+            extras: (&extras[a], &extras[b]),
+            cross: (graph.cross[a], graph.cross[b]),
+            classes: classes.map(|c| (c[a].as_slice(), c[b].as_slice())),
+        };
+        let root = sets.find(s as u32) as usize;
+        let segment = sets.appearance[root].mean();
+        let neighbour = Appearance::of(&stats[other], &extras[other]);
+        similarity.score_with(&pair, |t| match t {
+            Term::Color => appearance_agreement(segment, neighbour),
+            t => similarity.term(t, &pair),
+        })
+    };
+    let mut queue: Vec<u32> = Vec::new();
+    let run = |queue: &mut Vec<u32>, sets: &mut UnionFind, assigned: &mut [bool]| {
+        let mut head = 0;
+        while head < queue.len() {
+            let s = queue[head] as usize;
+            head += 1;
+            for &e in graph.incident(s as u32 + 1) {
+                let edge = &graph.edges[e as usize];
+                let other = if edge.a as usize == s + 1 { edge.b } else { edge.a } as usize - 1;
+                if assigned[other] && sets.find(other as u32) == sets.find(s as u32) {
+                    continue;
+                }
+                let si = score(sets, s, other, e as usize);
+                if si < thresholds.merge {
+                    continue;
+                }
+                if !assigned[other] {
+                    if sets.union(s as u32, other as u32) {
+                        assigned[other] = true;
+                        if si >= thresholds.seed {
+                            queue.push(other as u32);
+                        }
+                    }
+                } else if si >= thresholds.seed {
+                    sets.union(s as u32, other as u32);
+                }
+            }
+        }
+        queue.clear();
+    };
+    // The clicks grow together.
+    for (c, s) in stats.iter().enumerate() {
+        if s.label != 0 {
+            assigned[c] = true;
+            queue.push(c as u32);
+        }
+    }
+    run(&mut queue, &mut sets, &mut assigned);
+    // Then every other cluster, largest first.
+    let mut rest: Vec<u32> = (0..n as u32).filter(|&c| !assigned[c as usize]).collect();
+    rest.sort_by_key(|&c| std::cmp::Reverse(stats[c as usize].size));
+    for c in rest {
+        if !assigned[c as usize] {
+            assigned[c as usize] = true;
+            queue.push(c);
+            run(&mut queue, &mut sets, &mut assigned);
+        }
+    }
+    // Compact segment ids in order of the clusters' ids.
+    let mut id_of_root = vec![0u32; n];
+    let mut of_cluster = Vec::with_capacity(n);
+    let mut labels = Vec::new();
+    for c in 0..n as u32 {
+        let root = sets.find(c) as usize;
+        if id_of_root[root] == 0 {
+            labels.push(sets.label[root]);
+            id_of_root[root] = labels.len() as u32;
+        }
+        of_cluster.push(id_of_root[root]);
+    }
+    Segmentation { of_cluster, labels }
+}

@@ -1,0 +1,169 @@
+//! Merging region-expansion clusters into segments (paper §III-B, DESIGN §4),
+//! so that each click labels a whole surface or object.
+//!
+//! [`cluster_graph`] finds which clusters touch, [`SimilarityConfig::score`]
+//! scores each adjacency, [`grow`] grows segments over the graph as
+//! Algorithm 1 does over points, and [`annotate`] writes the segments, their
+//! statistics, the pseudo labels they spread and the instance candidates into
+//! a frame that has been through `geometry` and `expand`.
+
+mod graph;
+mod grow;
+mod similarity;
+
+pub use graph::{cluster_graph, ClusterEdge, ClusterGraph};
+pub use grow::{grow, Segmentation, Thresholds};
+pub use similarity::{
+    appearance_agreement, boundary_term, color_term, continuity_term, iou_term, scale_term, seg_term, step_term,
+    Appearance, ClusterExtras, Combine, Pair, SimilarityConfig, Term,
+};
+
+use crate::cluster::cluster_stats;
+use crate::error::{Error, Result};
+use crate::frame::{ClassTable, Frame, PointCloud};
+
+/// Settings of the merge stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MergeConfig {
+    /// The similarity's terms and weights.
+    pub similarity: SimilarityConfig,
+    /// Condition 3 and 4 thresholds.
+    pub thresholds: Thresholds,
+    /// Neighbours per point that make the cluster graph (at most the k-NN graph's).
+    pub k: usize,
+}
+
+impl MergeConfig {
+    /// The paper as written: its three geometric terms, thresholds 1.25 and 1.5,
+    /// boxes dilated by 10 cm.
+    pub fn paper() -> Self {
+        Self {
+            similarity: SimilarityConfig {
+                terms: Term::PAPER.to_vec(),
+                combine: Combine::Mean,
+                semantic_weight: 0.0,
+                dilation: 0.1,
+                step_scale: 0.05,
+            },
+            thresholds: Thresholds { merge: 1.25, seed: 1.5 },
+            k: 16,
+        }
+    }
+
+    /// Indoor scenes (dense RGB-D or indoor LiDAR): the paper's settings.
+    pub fn indoor() -> Self {
+        Self::paper()
+    }
+
+    /// Outdoor LiDAR, tuned on simulated HDL-64E frames of seeds 100 and 101
+    /// against their truth (`lidarflow bench merge --tune`; docs/results.md):
+    /// M_color and the surface step, on the 8 nearest neighbours, thresholds
+    /// 1.5 / 1.6. Of the measured terms, boundary strength does not separate
+    /// same-class from other-class neighbours (AUC 0.48) and M_scale barely
+    /// (0.56); M_iou separates but, being small for any small cluster beside a
+    /// large one, holds coverage down; the 16-neighbour graph reaches across
+    /// curbs and costs precision.
+    pub fn outdoor() -> Self {
+        Self {
+            similarity: SimilarityConfig {
+                terms: vec![Term::Color, Term::Step],
+                combine: Combine::Mean,
+                semantic_weight: 0.0,
+                dilation: 0.1,
+                step_scale: 0.05,
+            },
+            thresholds: Thresholds { merge: 1.5, seed: 1.6 },
+            k: 8,
+        }
+    }
+}
+
+/// Mean colour of each cluster, when the cloud has colour.
+fn cluster_colours(points: &PointCloud, cluster: &[u32], clusters: usize) -> Vec<ClusterExtras> {
+    let Some(rgba) = &points.rgba else {
+        return vec![ClusterExtras::default(); clusters];
+    };
+    let mut sums = vec![([0f64; 3], 0u32); clusters];
+    for (&c, &v) in cluster.iter().zip(rgba) {
+        let s = &mut sums[c as usize - 1];
+        for (k, shift) in [24, 16, 8].into_iter().enumerate() {
+            s.0[k] += ((v >> shift) & 0xff) as f64;
+        }
+        s.1 += 1;
+    }
+    sums.iter()
+        .map(|(rgb, n)| ClusterExtras {
+            rgb: (*n > 0).then(|| rgb.map(|c| (c / *n as f64) as f32)),
+        })
+        .collect()
+}
+
+/// What the merge stage computed for a frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Merge {
+    /// The cluster graph it merged over.
+    pub graph: ClusterGraph,
+    /// The segments of the clusters.
+    pub segmentation: Segmentation,
+    /// Segment id per point, from 1.
+    pub segment: Vec<u32>,
+}
+
+/// Merge the clusters of a frame: see the module docs. Fills
+/// `annotations.segment`, `segments`, `pseudo_labels` (the segment's weak label,
+/// 0 where none), `semantic` while it still holds the expansion's pseudo labels,
+/// and `instance` (segments of thing classes, ids unique in the frame, 0 elsewhere).
+pub fn annotate(frame: &mut Frame, config: &MergeConfig, classes: &ClassTable) -> Result<Merge> {
+    let a = &frame.annotations;
+    let (Some(knn), Some(normals), Some(cluster)) = (&a.knn, &a.normals, &a.cluster) else {
+        return Err(Error::msg(
+            "merging needs the neighbour graph, normals and clusters: put `geometry` and `expand` nodes before `merge`",
+        ));
+    };
+    let clusters = a.clusters.len();
+    if cluster.iter().any(|&c| c == 0 || c as usize > clusters) {
+        return Err(Error::msg(format!(
+            "merging: cluster ids must lie in 1..={clusters} (the expansion's statistics)"
+        )));
+    }
+    let graph = cluster_graph(knn, config.k, cluster, clusters, normals, &frame.points);
+    let extras = cluster_colours(&frame.points, cluster, clusters);
+    let segmentation = grow(
+        &graph,
+        &a.clusters,
+        &extras,
+        None,
+        &config.similarity,
+        config.thresholds,
+    );
+    let segment: Vec<u32> = cluster
+        .iter()
+        .map(|&c| segmentation.of_cluster[c as usize - 1])
+        .collect();
+    let segments = cluster_stats(&frame.points, normals, &segment, &segmentation.labels);
+    let pseudo: Vec<u16> = segment.iter().map(|&s| segmentation.labels[s as usize - 1]).collect();
+    // Instance candidates: segments whose class (their weak label) is a thing class.
+    let mut instance_of_segment = vec![0u32; segmentation.segments()];
+    let mut next = 0;
+    for (s, &label) in segmentation.labels.iter().enumerate() {
+        if classes.is_thing(label) {
+            next += 1;
+            instance_of_segment[s] = next;
+        }
+    }
+    let instance: Vec<u32> = segment.iter().map(|&s| instance_of_segment[s as usize - 1]).collect();
+    let a = &mut frame.annotations;
+    if a.semantic.is_none() || a.semantic == a.pseudo_labels {
+        // Until a network stage predicts classes, the pseudo labels are the best labels there are.
+        a.semantic = Some(pseudo.clone());
+    }
+    a.pseudo_labels = Some(pseudo);
+    a.segment = Some(segment.clone());
+    a.segments = segments;
+    a.instance = Some(instance);
+    Ok(Merge {
+        graph,
+        segmentation,
+        segment,
+    })
+}
