@@ -4,35 +4,18 @@
 //!
 //! `cargo run --release --example sim_vs_kitti -- ../shared/data/kitti/000000.bin ../shared/data/kitti/000003.bin`
 
+mod common;
+
 use std::path::Path;
 
 use lidarflow::convert::kitti::read_velodyne;
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::{ClassTable, PointCloud};
 
-const SIZE: u32 = 700;
 const HALF: f32 = 50.0;
 /// Below this height in the sensor frame a point counts as ground (the sensor is ~1.73 m up).
 const GROUND_Z: f32 = -1.35;
 const BINS: [f32; 6] = [0.0, 10.0, 20.0, 40.0, 80.0, f32::INFINITY];
-
-fn picture(cloud: &PointCloud, colour: impl Fn(usize) -> [u8; 3], out: &Path) {
-    let mut img = vec![16u8; (SIZE * SIZE * 3) as usize];
-    for i in 0..cloud.len() {
-        let px = ((cloud.x[i] + HALF) / (2.0 * HALF) * SIZE as f32) as i64;
-        let py = ((HALF - cloud.y[i]) / (2.0 * HALF) * SIZE as f32) as i64;
-        if (0..SIZE as i64).contains(&px) && (0..SIZE as i64).contains(&py) {
-            let o = ((py * SIZE as i64 + px) * 3) as usize;
-            img[o..o + 3].copy_from_slice(&colour(i));
-        }
-    }
-    let file = std::fs::File::create(out).expect("create png");
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), SIZE, SIZE);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_compression(png::Compression::High);
-    enc.write_header().unwrap().write_image_data(&img).unwrap();
-    println!("wrote {}", out.display());
-}
 
 struct Stats {
     points: f64,
@@ -107,19 +90,22 @@ fn main() {
 
     std::fs::create_dir_all("docs/img").unwrap();
     let semantic = frames[5].truth.as_ref().unwrap().semantic.clone().unwrap();
-    picture(
+    common::bird_eye_png(
         &frames[5].points,
+        HALF,
         |i| classes.get(semantic[i]).unwrap().color,
         Path::new("docs/img/sim_frame10_semantic.png"),
     );
-    picture(
+    common::bird_eye_png(
         &frames[5].points,
+        HALF,
         |i| height_colour(frames[5].points.z[i]),
         Path::new("docs/img/sim_frame10_height.png"),
     );
     if let Some(k) = kitti.first() {
-        picture(
+        common::bird_eye_png(
             k,
+            HALF,
             |i| height_colour(k.z[i]),
             Path::new("docs/img/kitti_000000_height.png"),
         );

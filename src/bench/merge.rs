@@ -14,7 +14,7 @@ use lidarflow::error::{Error, Result};
 use lidarflow::eval::{pseudo_label_quality, purity};
 use lidarflow::frame::{ClassTable, Frame, GroundTruth, PointCloud};
 use lidarflow::geometry::GeometryConfig;
-use lidarflow::merge::{MergeConfig, Term, Thresholds};
+use lidarflow::merge::{cluster_graph, ClusterExtras, MergeConfig, Pair, Term, Thresholds};
 use lidarflow::rng::Rng;
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::weak_labels::{sample_weak_labels, LabelCount};
@@ -235,6 +235,92 @@ fn profiles() -> [(&'static str, MergeConfig); 2] {
     ]
 }
 
+/// How well each term alone tells apart adjacent clusters of one truth class
+/// from those of two: the AUC, P(term of a same-class pair > term of a
+/// different-class pair), over adjacencies whose clusters both hold 3+ points.
+fn term_separation(frames: &[Frame], k: usize) -> String {
+    let config = MergeConfig::outdoor();
+    let (mut same, mut diff) = (vec![Vec::new(); Term::ALL.len()], vec![Vec::new(); Term::ALL.len()]);
+    for f in frames {
+        let a = &f.annotations;
+        let (Some(cluster), Some(truth)) = (&a.cluster, f.truth.as_ref().and_then(|t| t.semantic.as_ref())) else {
+            continue;
+        };
+        let graph = cluster_graph(
+            a.knn.as_ref().unwrap(),
+            k,
+            cluster,
+            a.clusters.len(),
+            a.normals.as_ref().unwrap(),
+            &f.points,
+        );
+        let mut votes = vec![std::collections::HashMap::<u16, u32>::new(); a.clusters.len()];
+        for (&c, &t) in cluster.iter().zip(truth) {
+            *votes[c as usize - 1].entry(t).or_default() += 1;
+        }
+        let majority: Vec<u16> = votes
+            .iter()
+            .map(|v| {
+                v.iter()
+                    .max_by_key(|&(c, n)| (*n, std::cmp::Reverse(*c)))
+                    .map_or(0, |(c, _)| *c)
+            })
+            .collect();
+        let extras = ClusterExtras::default();
+        for e in &graph.edges {
+            let (x, y) = (e.a as usize - 1, e.b as usize - 1);
+            if a.clusters[x].size < 3 || a.clusters[y].size < 3 {
+                continue;
+            }
+            let pair = Pair {
+                edge: e,
+                stats: (&a.clusters[x], &a.clusters[y]),
+                extras: (&extras, &extras),
+                cross: (graph.cross[x], graph.cross[y]),
+                classes: None,
+            };
+            for (t, term) in Term::ALL.into_iter().enumerate() {
+                let v = config.similarity.term(term, &pair);
+                if majority[x] == majority[y] {
+                    same[t].push(v)
+                } else {
+                    diff[t].push(v)
+                }
+            }
+        }
+    }
+    let mut out =
+        format!("term separation on the {k}-NN cluster graph (AUC: same-class pair above a different-class one)\n");
+    for (t, term) in Term::ALL.into_iter().enumerate() {
+        let mut d = diff[t].clone();
+        d.sort_by(|a, b| a.total_cmp(b));
+        let auc = if same[t].is_empty() || d.is_empty() {
+            f64::NAN
+        } else {
+            same[t]
+                .iter()
+                .map(|&v| {
+                    (d.partition_point(|&y| y < v) as f64
+                        + d[d.partition_point(|&y| y < v)..]
+                            .iter()
+                            .take_while(|&&y| y == v)
+                            .count() as f64
+                            / 2.0)
+                        / d.len() as f64
+                })
+                .sum::<f64>()
+                / same[t].len() as f64
+        };
+        out += &format!(
+            "  {:<11} AUC {auc:.3} ({} same-class, {} different-class pairs)\n",
+            term.name(),
+            same[t].len(),
+            d.len()
+        );
+    }
+    out
+}
+
 fn sweep(frames: &[Frame], labels: usize, name: &str, out: &mut String) -> Result<()> {
     let sets: [&[Term]; 6] = [
         &Term::PAPER,
@@ -266,11 +352,14 @@ pub fn run(b: &MergeBench) -> Result<String> {
     let mut out = String::new();
     if b.tune {
         out += &format!("merge --tune: seeds {TUNING_SEEDS:?}, off-road sequences {OFFROAD_TUNING:?}\n");
-        out += &header();
         let frames = sim_frames(&TUNING_SEEDS, b.frames, 20)?;
+        out += &term_separation(&frames, 8);
+        out += &term_separation(&frames, 16);
+        out += &header();
         sweep(&frames, 20, "sim", &mut out)?;
         if let Some(root) = &b.offroad {
             let frames = offroad_frames(root, &OFFROAD_TUNING, 20)?;
+            out += &term_separation(&frames, 8);
             sweep(&frames, 20, "offroad", &mut out)?;
         }
         return Ok(out);

@@ -58,11 +58,14 @@ impl MergeConfig {
     /// Outdoor LiDAR, tuned on simulated HDL-64E frames of seeds 100 and 101
     /// against their truth (`lidarflow bench merge --tune`; docs/results.md):
     /// M_color and the surface step, on the 8 nearest neighbours, thresholds
-    /// 1.5 / 1.6. Of the measured terms, boundary strength does not separate
-    /// same-class from other-class neighbours (AUC 0.48) and M_scale barely
-    /// (0.56); M_iou separates but, being small for any small cluster beside a
-    /// large one, holds coverage down; the 16-neighbour graph reaches across
-    /// curbs and costs precision.
+    /// 1.5 / 1.7: the most coverage at pseudo-label precision ≥ 0.97 on the
+    /// tuning seeds (a margin over the 0.95 goal). Of the measured terms,
+    /// boundary strength does not separate same-class from other-class
+    /// neighbours (AUC 0.47) and M_scale barely (0.57); M_iou separates (0.81)
+    /// but, being small for any small cluster beside a large one, holds
+    /// coverage down; the 16-neighbour graph reaches across curbs and costs
+    /// precision. On the real off-road sensor colour and step carry no signal
+    /// (AUC 0.50 and 0.47; its intensity saturates): see docs/results.md.
     pub fn outdoor() -> Self {
         Self {
             similarity: SimilarityConfig {
@@ -72,7 +75,7 @@ impl MergeConfig {
                 dilation: 0.1,
                 step_scale: 0.05,
             },
-            thresholds: Thresholds { merge: 1.5, seed: 1.6 },
+            thresholds: Thresholds { merge: 1.5, seed: 1.7 },
             k: 8,
         }
     }

@@ -14,7 +14,7 @@ use crate::runtime::{NodeBody, Role, Sink};
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "mcap-sink",
     role: Role::Sink,
-    summary: "Writes per-point labels (semantic u16, instance u32, cluster u32 beside the input's x, y, z, intensity) and boxes to MCAP, with the input log's channels copied through.",
+    summary: "Writes per-point labels (semantic u16, instance u32, cluster u32, segment u32 beside the input's x, y, z, intensity) and boxes to MCAP, with the input log's channels copied through.",
     params: &[
         ParamSpec { name: "path", kind: ParamKind::Path, default: ParamDefault::Required, doc: "the output MCAP file (its folder is created)" },
         ParamSpec { name: "encoding", kind: ParamKind::Choice(&["auto", "foxglove", "ros2"]), default: ParamDefault::Value("\"auto\""), doc: "auto = ROS 2 messages for ROS 2 input, Foxglove schemas otherwise" },
