@@ -289,7 +289,10 @@ fn a_collector_stopped_mid_run_and_started_again_resumes_where_it_stopped() {
     let mut job = Job::start("restart");
     job.collector("collector-1", &first);
     job.worker("worker");
-    job.nth_assignment(5);
+    // The dispatcher holds at most `window` (6) frames until the collector confirms
+    // them, so an 8th hand-out means the first collector has taken at least two:
+    // no guess about how many frames the worker's stages hold in flight.
+    job.nth_assignment(8);
     // Ctrl-C: the first collector finishes its file with what it has written.
     let pid = job.procs.get("collector-1").id().to_string();
     assert!(Command::new("kill").args(["-INT", &pid]).status().unwrap().success());
