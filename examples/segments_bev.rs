@@ -12,8 +12,8 @@ mod common;
 use std::path::Path;
 
 use lidarflow::cluster::ExpandConfig;
-use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne};
-use lidarflow::frame::{ClassTable, Frame, PointCloud};
+use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne, without_no_returns};
+use lidarflow::frame::{ClassTable, Frame};
 use lidarflow::merge::MergeConfig;
 use lidarflow::rng::{mix, Rng};
 use lidarflow::weak_labels::sample_weak_labels;
@@ -26,13 +26,7 @@ fn main() {
     };
     let classes = ClassTable::default();
     let raw = read_velodyne(Path::new(bin)).unwrap_or_else(|e| panic!("{e}"));
-    let keep: Vec<usize> = (0..raw.len())
-        .filter(|&i| raw.x[i] != 0.0 || raw.y[i] != 0.0 || raw.z[i] != 0.0)
-        .collect();
-    let mut cloud = PointCloud::with_capacity(keep.len());
-    for &i in &keep {
-        cloud.push(raw.x[i], raw.y[i], raw.z[i], raw.intensity[i]);
-    }
+    let (cloud, keep) = without_no_returns(&raw);
     let mut frame = Frame::new(0, 0, "velo_link", cloud);
     if let Some(label) = args.get(1) {
         let (semantic, _) =

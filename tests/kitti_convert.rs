@@ -210,3 +210,15 @@ fn bad_input_names_file_and_line() {
             .is_some()
     );
 }
+
+#[test]
+fn no_return_padding_is_dropped_and_the_rest_kept_in_order() {
+    let mut cloud = lidarflow::PointCloud::default();
+    cloud.push(1.0, 2.0, 3.0, 0.5);
+    cloud.push(0.0, 0.0, 0.0, 0.0);
+    cloud.push(0.0, 0.0, -1.5, 0.25);
+    let (kept, index) = lidarflow::convert::kitti::without_no_returns(&cloud);
+    assert_eq!(index, vec![0, 2]);
+    assert_eq!(kept.z, vec![3.0, -1.5]);
+    assert_eq!(kept.intensity, vec![0.5, 0.25]);
+}

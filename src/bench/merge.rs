@@ -9,10 +9,10 @@ use std::time::Instant;
 
 use super::median;
 use lidarflow::cluster::ExpandConfig;
-use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne};
+use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne, without_no_returns};
 use lidarflow::error::{Error, Result};
 use lidarflow::eval::{pseudo_label_quality, purity};
-use lidarflow::frame::{ClassTable, Frame, GroundTruth, PointCloud};
+use lidarflow::frame::{ClassTable, Frame, GroundTruth};
 use lidarflow::geometry::GeometryConfig;
 use lidarflow::merge::{cluster_graph, ClusterExtras, MergeConfig, Pair, Term, Thresholds};
 use lidarflow::rng::Rng;
@@ -100,13 +100,7 @@ fn real_frame(bin: &Path, label: Option<&Path>, weak: usize, seed: u64) -> Resul
     let truth = label
         .map(|l| read_semantic_labels(l, cloud.len(), &classes))
         .transpose()?;
-    let keep: Vec<usize> = (0..cloud.len())
-        .filter(|&i| cloud.x[i] != 0.0 || cloud.y[i] != 0.0 || cloud.z[i] != 0.0)
-        .collect();
-    let mut points = PointCloud::with_capacity(keep.len());
-    for &i in &keep {
-        points.push(cloud.x[i], cloud.y[i], cloud.z[i], cloud.intensity[i]);
-    }
+    let (points, keep) = without_no_returns(&cloud);
     let mut frame = Frame::new(0, 0, "velo_link", points);
     if let Some((semantic, instance)) = truth {
         let semantic: Vec<u16> = keep.iter().map(|&i| semantic[i]).collect();

@@ -18,6 +18,19 @@ use crate::weak_labels::{sample_weak_labels, LabelCount};
 /// Stamps of frames without timestamps: 10 Hz from the KITTI raw recordings' first day (2011-09-26).
 const KITTI_EPOCH_NS: u64 = 1_317_000_000_000_000_000;
 
+/// The points of `cloud` that are returns, and their indices: sweeps in the
+/// KITTI layout from some sensors pad missing returns with (0, 0, 0).
+pub fn without_no_returns(cloud: &PointCloud) -> (PointCloud, Vec<usize>) {
+    let kept: Vec<usize> = (0..cloud.len())
+        .filter(|&i| cloud.x[i] != 0.0 || cloud.y[i] != 0.0 || cloud.z[i] != 0.0)
+        .collect();
+    let mut out = PointCloud::with_capacity(kept.len());
+    for &i in &kept {
+        out.push(cloud.x[i], cloud.y[i], cloud.z[i], cloud.intensity[i]);
+    }
+    (out, kept)
+}
+
 /// Read a velodyne sweep: float32 x, y, z, reflectance.
 pub fn read_velodyne(path: &Path) -> Result<PointCloud> {
     let bytes = std::fs::read(path).map_err(|e| Error::file(path, e))?;

@@ -80,6 +80,24 @@ fn is_own_output(channel: &Channel<'_>) -> bool {
 /// The label columns of lidarflow's labelled cloud.
 const OWN_LABELS: [&str; 4] = ["semantic", "instance", "cluster", "segment"];
 
+/// A decoded label column by name.
+fn label_column(decoded: &CloudMessage, name: &str) -> Option<Vec<u32>> {
+    decoded
+        .cloud
+        .labels
+        .iter()
+        .find(|(n, _)| n == name)
+        .map(|(_, v)| v.clone())
+}
+
+/// lidarflow's own label columns into the annotations they came from.
+fn read_own_labels(decoded: &CloudMessage, a: &mut Annotations) {
+    a.semantic = label_column(decoded, "semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
+    a.instance = label_column(decoded, "instance");
+    a.cluster = label_column(decoded, "cluster");
+    a.segment = label_column(decoded, "segment");
+}
+
 fn classify(channel: &Channel<'_>, requested: &[String]) -> Result<ChannelRole> {
     let schema = channel.schema.as_ref().map_or("", |s| s.name.as_str());
     let role = channel.metadata.get(ROLE_KEY).map(String::as_str);
@@ -243,30 +261,18 @@ impl McapReader {
             }
             Ok(())
         };
-        let column = |decoded: &CloudMessage, name: &str| {
-            decoded
-                .cloud
-                .labels
-                .iter()
-                .find(|(n, _)| n == name)
-                .map(|(_, v)| v.clone())
-        };
         match role {
             ChannelRole::TruthCloud(format) => {
                 let decoded = self.decode_cloud(format, m, &["semantic", "instance"])?;
                 aligned(&decoded)?;
                 let truth = frame.truth.get_or_insert_with(GroundTruth::default);
-                truth.semantic = column(&decoded, "semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
-                truth.instance = column(&decoded, "instance");
+                truth.semantic = label_column(&decoded, "semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
+                truth.instance = label_column(&decoded, "instance");
             }
             ChannelRole::OwnCloud(format) => {
                 let decoded = self.decode_cloud(format, m, &OWN_LABELS)?;
                 aligned(&decoded)?;
-                let a = &mut frame.annotations;
-                a.semantic = column(&decoded, "semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
-                a.instance = column(&decoded, "instance");
-                a.cluster = column(&decoded, "cluster");
-                a.segment = column(&decoded, "segment");
+                read_own_labels(&decoded, &mut frame.annotations);
             }
             ChannelRole::WeakLabels => {
                 let bad =
@@ -356,20 +362,9 @@ impl McapReader {
         // Reading lidarflow's own output as the cloud (`lidarflow eval` does): its labels come along.
         let own = is_own_output(&m.channel);
         let decoded = self.decode_cloud(format, &m, if own { &OWN_LABELS } else { &[] })?;
-        let column = |name: &str| {
-            decoded
-                .cloud
-                .labels
-                .iter()
-                .find(|(n, _)| n == name)
-                .map(|(_, v)| v.clone())
-        };
         let mut annotations = Annotations::default();
         if own {
-            annotations.semantic = column("semantic").map(|v| v.into_iter().map(|c| c as u16).collect());
-            annotations.instance = column("instance");
-            annotations.cluster = column("cluster");
-            annotations.segment = column("segment");
+            read_own_labels(&decoded, &mut annotations);
         }
         let mut frame = Frame::new(self.seq, decoded.stamp_ns, decoded.frame_id, decoded.cloud.points);
         frame.annotations = annotations;
