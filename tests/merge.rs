@@ -173,7 +173,11 @@ fn colour_only() -> SimilarityConfig {
     }
 }
 
-const PAPER: Thresholds = Thresholds { merge: 1.25, seed: 1.5 };
+const PAPER: Thresholds = Thresholds {
+    merge: 1.25,
+    seed: 1.5,
+    absorb: 0,
+};
 
 #[test]
 fn merging_joins_exactly_the_neighbours_above_threshold() {
@@ -198,7 +202,11 @@ fn merging_joins_exactly_the_neighbours_above_threshold() {
     assert_eq!(s.of_cluster, vec![1, 1, 1, 2, 3]);
     assert_eq!(s.labels, vec![9, 0, 0]);
     // Raise Condition 3 above 1.47 and cluster 3 stays out; lower Condition 4 below it and 4 still stays out.
-    let strict = Thresholds { merge: 1.5, seed: 1.6 };
+    let strict = Thresholds {
+        merge: 1.5,
+        seed: 1.6,
+        absorb: 0,
+    };
     let s = grow(&graph, &clusters, &extras, None, &colour_only(), strict);
     assert_eq!(s.of_cluster, vec![1, 1, 2, 3, 4]);
 }
@@ -223,6 +231,31 @@ fn clusters_with_conflicting_weak_labels_stay_apart() {
     let same = [stats(10, 0.5, 9), stats(10, 0.5, 9), stats(10, 0.5, 0)];
     let s = grow(&graph, &same, &extras, None, &colour_only(), PAPER);
     assert_eq!(s.of_cluster, vec![1, 1, 1]);
+}
+
+#[test]
+fn fragments_below_the_absorb_size_join_the_neighbour_they_touch_most() {
+    // 3 (2 points) looks like neither 1 nor 2, and shares 7 edges with 2 and 3 with 1.
+    let e = |a, b, edges| ClusterEdge { edges, ..edge(a, b) };
+    let graph = ClusterGraph::from_edges(3, vec![e(1, 3, 3), e(2, 3, 7)], vec![3, 7, 10]);
+    let clusters = [stats(40, 1.0, 0), stats(40, 0.5, 0), stats(2, 0.01, 0)];
+    let extras = [ClusterExtras::default(); 3];
+    let keep = grow(&graph, &clusters, &extras, None, &colour_only(), PAPER);
+    assert_eq!(
+        keep.of_cluster,
+        vec![1, 2, 3],
+        "no absorption: the fragment stands alone"
+    );
+    let absorb = Thresholds { absorb: 5, ..PAPER };
+    let s = grow(&graph, &clusters, &extras, None, &colour_only(), absorb);
+    assert_eq!(s.of_cluster, vec![1, 2, 2]);
+    // A fragment holding a click never joins a segment of another class: the
+    // most-touched neighbour holds road, so the sidewalk click stays apart.
+    let clicked = [stats(40, 1.0, 0), stats(40, 0.5, 9), stats(2, 0.01, 11)];
+    let s = grow(&graph, &clicked, &extras, None, &colour_only(), absorb);
+    assert_ne!(s.of_cluster[2], s.of_cluster[1]);
+    assert_eq!(s.labels[s.of_cluster[1] as usize - 1], 9);
+    assert_eq!(s.labels[s.of_cluster[2] as usize - 1], 11);
 }
 
 #[test]

@@ -320,20 +320,19 @@ fn sweep(frames: &[Frame], labels: usize, name: &str, out: &mut String) -> Resul
         &Term::PAPER,
         &[Term::Color, Term::Step],
         &[Term::Color, Term::Continuity, Term::Step],
-        &[Term::Color, Term::Iou, Term::Step],
-        &[Term::Color, Term::Iou, Term::Continuity, Term::Step],
+        &[Term::Scale, Term::Iou],
+        &[Term::Scale, Term::Iou, Term::Continuity],
         &Term::ALL,
     ];
     for terms in sets {
         for (merge, seed) in [(1.25, 1.5), (1.35, 1.5), (1.45, 1.55), (1.5, 1.7)] {
-            for step in [0.05, 0.1] {
+            for absorb in [0, 5, 10, 20] {
                 let mut c = MergeConfig::outdoor();
                 c.similarity.terms = terms.to_vec();
-                c.similarity.step_scale = step;
-                c.thresholds = Thresholds { merge, seed };
+                c.thresholds = Thresholds { merge, seed, absorb };
                 let q = evaluate(frames, &c)?;
                 let names: Vec<&str> = terms.iter().map(|t| t.name()).collect();
-                let label = format!("{name} {} {merge}/{seed} s{step}", names.join("+"));
+                let label = format!("{name} {} {merge}/{seed} a{absorb}", names.join("+"));
                 out.push_str(&row(&label, labels, &q));
             }
         }

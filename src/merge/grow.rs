@@ -12,13 +12,16 @@ use super::graph::ClusterGraph;
 use super::similarity::{appearance_agreement, Appearance, ClusterExtras, Pair, SimilarityConfig, Term};
 use crate::frame::ClusterStats;
 
-/// Condition 3 and Condition 4 thresholds on S ∈ [0, 2].
+/// Condition 3 and Condition 4 thresholds on S ∈ [0, 2], and the smallest segment kept on its own.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Thresholds {
     /// Condition 3: a neighbour at least this similar joins the segment (paper: 1.25).
     pub merge: f32,
     /// Condition 4: a neighbour at least this similar also grows it further (paper: 1.5).
     pub seed: f32,
+    /// A segment of fewer points joins the adjacent segment it shares the most
+    /// k-NN edges with (0 = never; the paper has no such step).
+    pub absorb: u32,
 }
 
 /// Segments of a frame's clusters.
@@ -201,6 +204,36 @@ pub fn grow(
             assigned[c as usize] = true;
             queue.push(c);
             run(&mut queue, &mut sets, &mut assigned);
+        }
+    }
+    // Fragments too small to stand alone join the neighbour they touch most
+    // (PCL's region growing drops such clusters; here they keep a segment).
+    if thresholds.absorb > 0 {
+        let mut points = vec![0u32; n];
+        for (c, s) in stats.iter().enumerate() {
+            let root = sets.find(c as u32) as usize;
+            points[root] += s.size;
+        }
+        for c in 0..n {
+            let root = sets.find(c as u32) as usize;
+            if points[root] >= thresholds.absorb {
+                continue;
+            }
+            let best = graph
+                .incident(c as u32 + 1)
+                .iter()
+                .map(|&e| &graph.edges[e as usize])
+                .map(|e| (if e.a as usize == c + 1 { e.b } else { e.a } as usize - 1, e.edges))
+                .filter(|&(o, _)| sets.find(o as u32) as usize != root)
+                .max_by_key(|&(o, edges)| (edges, std::cmp::Reverse(o)));
+            if let Some((other, _)) = best {
+                let other_root = sets.find(other as u32) as usize;
+                let moved = points[root];
+                if sets.union(c as u32, other as u32) {
+                    let new_root = sets.find(c as u32) as usize;
+                    points[new_root] = moved + points[other_root];
+                }
+            }
         }
     }
     // Compact segment ids in order of the clusters' ids.

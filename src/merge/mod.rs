@@ -45,7 +45,11 @@ impl MergeConfig {
                 dilation: 0.1,
                 step_scale: 0.05,
             },
-            thresholds: Thresholds { merge: 1.25, seed: 1.5 },
+            thresholds: Thresholds {
+                merge: 1.25,
+                seed: 1.5,
+                absorb: 0,
+            },
             k: 16,
         }
     }
@@ -59,7 +63,9 @@ impl MergeConfig {
     /// against their truth (`lidarflow bench merge --tune`; docs/results.md):
     /// M_color and the surface step, on the 8 nearest neighbours, thresholds
     /// 1.5 / 1.7: the most coverage at pseudo-label precision ≥ 0.97 on the
-    /// tuning seeds (a margin over the 0.95 goal). Of the measured terms,
+    /// tuning seeds (a margin over the 0.95 goal); segments under 5 points join
+    /// the neighbour they touch most (67 → 220 points per segment there, class
+    /// purity 0.964 → 0.961, precision unchanged). Of the measured terms,
     /// boundary strength does not separate same-class from other-class
     /// neighbours (AUC 0.47) and M_scale barely (0.57); M_iou separates (0.81)
     /// but, being small for any small cluster beside a large one, holds
@@ -75,7 +81,11 @@ impl MergeConfig {
                 dilation: 0.1,
                 step_scale: 0.05,
             },
-            thresholds: Thresholds { merge: 1.5, seed: 1.7 },
+            thresholds: Thresholds {
+                merge: 1.5,
+                seed: 1.7,
+                absorb: 5,
+            },
             k: 8,
         }
     }

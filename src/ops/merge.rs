@@ -17,6 +17,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "terms", kind: ParamKind::StrList, default: ParamDefault::Optional, doc: "geometric terms averaged: color, scale, iou (the paper's), boundary, continuity, step (unset = the profile's)" },
         ParamSpec { name: "merge_threshold", kind: ParamKind::Float { min: 0.0, max: 2.0 }, default: ParamDefault::Optional, doc: "Condition 3: S at which a neighbour joins the segment (unset = the profile's, 1.25)" },
         ParamSpec { name: "seed_threshold", kind: ParamKind::Float { min: 0.0, max: 2.0 }, default: ParamDefault::Optional, doc: "Condition 4: S at which it also grows the segment further (unset = the profile's, 1.5)" },
+        ParamSpec { name: "absorb", kind: ParamKind::Int { min: 0, max: 1_000_000 }, default: ParamDefault::Optional, doc: "a segment of fewer points joins the adjacent segment it shares most k-NN edges with; 0 = never (unset = the profile's: outdoor 5, paper 0)" },
         ParamSpec { name: "semantic_weight", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.0"), doc: "a: weight of M_seg (used only where class distributions exist)" },
         ParamSpec { name: "dilation", kind: ParamKind::Float { min: 0.0, max: 10.0 }, default: ParamDefault::Optional, doc: "metres each box grows by before M_iou (unset = the profile's)" },
         ParamSpec { name: "step_scale", kind: ParamKind::Float { min: 0.001, max: 10.0 }, default: ParamDefault::Optional, doc: "metres of tangent-plane offset at which the step term falls to 1/e (unset = the profile's)" },
@@ -46,6 +47,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         let t = &mut config.thresholds;
         t.merge = p.optional_float("merge_threshold").map_or(t.merge, |v| v as f32);
         t.seed = p.optional_float("seed_threshold").map_or(t.seed, |v| v as f32);
+        t.absorb = p.optional_int("absorb").map_or(t.absorb, |v| v as u32);
         let classes = ctx.classes.clone();
         Ok(NodeBody::Operator(Box::new(move || {
             Ok(Box::new(MergeStage { config: config.clone(), classes: classes.clone() }) as Box<dyn Operator>)
