@@ -316,3 +316,57 @@ fn a_collector_stopped_mid_run_and_started_again_resumes_where_it_stopped() {
     let both: Vec<_> = a.into_iter().chain(b).collect();
     assert_same_as_single_process(&both, dir.path());
 }
+
+#[test]
+fn results_that_do_not_decode_are_dropped_and_the_job_completes() {
+    use prost::Message as _;
+    let dir = tempfile::tempdir().unwrap();
+    let output = dir.path().join("distributed.mcap");
+    let mut job = Job::start("corrupt");
+    job.collector("collector", &output);
+    job.worker("worker");
+    job.nth_assignment(1);
+    // Straight to the collector: flipped bytes, and a result for ticket 0 that parses but
+    // whose k-NN graph points past its cloud (before decode checked, it would have been
+    // written in place of the real frame 0, or made a later stage panic).
+    let endpoint = job.collector.trim_matches('"').to_string();
+    let session = open_session("peer", &[endpoint], &[], false).unwrap();
+    while session.info().peers_zid().wait().next().is_none() {
+        assert!(Instant::now() < job.deadline, "the collector never listened");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut cloud = lidarflow::PointCloud::default();
+    for i in 0..3 {
+        cloud.push(i as f32, 0.0, 0.0, 0.5);
+    }
+    let mut bad = lidarflow::Frame::new(0, 0, "velo_link", cloud);
+    bad.annotations.knn = Some(lidarflow::frame::KnnGraph {
+        k: 1,
+        indices: vec![0, 1, 99],
+        sq_dists: vec![0.0; 3],
+    });
+    let lying = lidarflow::dist::codec::encode(&bad, 0, lidarflow::dist::codec::EncodeOptions { knn: true });
+    let mut flipped = lying.clone();
+    for b in flipped.iter_mut().step_by(3) {
+        *b ^= 0xa5;
+    }
+    assert!(
+        lidarflow::dist::codec::EdgeFrame::decode(lying.as_slice()).is_ok(),
+        "well-formed protobuf"
+    );
+    let results = format!("{}/results", job.key);
+    for payload in [flipped, lying] {
+        session.put(&results, payload).wait().unwrap();
+    }
+
+    job.wait("collector");
+    job.wait("source");
+    job.wait("worker");
+    let log_text = job.log_text();
+    assert_eq!(
+        log_text.matches("that does not decode").count(),
+        2,
+        "both were dropped:\n{log_text}"
+    );
+    assert_same_as_single_process(&messages(&output), dir.path());
+}

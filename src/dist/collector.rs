@@ -88,6 +88,7 @@ pub struct Collector {
     attempts: HashMap<u64, u32>,
     emitted: u64,
     duplicates: u64,
+    undecodable: u64,
     redone: u64,
 }
 
@@ -173,13 +174,25 @@ impl Collector {
             attempts: HashMap::new(),
             emitted: 0,
             duplicates: 0,
+            undecodable: 0,
             redone: 0,
         })
     }
 
-    fn take_result(&mut self, bytes: &[u8]) -> Result<()> {
-        let frame =
-            codec::decode(bytes).map_err(|e| Error::Decode(format!("results on '{}': {e}", self.keys.results())))?;
+    /// Take one result; one that does not decode is dropped and counted, and
+    /// its frame comes again through the redo path (the ticket stays awaited).
+    fn take_result(&mut self, bytes: &[u8]) {
+        let frame = match codec::decode(bytes) {
+            Ok(frame) => frame,
+            Err(e) => {
+                self.undecodable += 1;
+                tracing::warn!(
+                    "collector: dropped a result on '{}' that does not decode: {e}",
+                    self.keys.results()
+                );
+                return;
+            }
+        };
         let ticket = frame.edge_ticket.unwrap_or(frame.seq);
         lock(&self.ledger).outstanding.remove(&ticket);
         if ticket < self.next || self.ready.contains_key(&ticket) {
@@ -187,7 +200,6 @@ impl Collector {
         } else {
             self.ready.insert(ticket, frame);
         }
-        Ok(())
     }
 
     /// Ask the dispatcher for lost and overdue tickets again.
@@ -300,21 +312,22 @@ impl Source for Collector {
             }
             self.request_redos()?;
             match self.results.recv_timeout(Duration::from_millis(50)) {
-                Ok(bytes) => self.take_result(&bytes)?,
+                Ok(bytes) => self.take_result(&bytes),
                 Err(_) => self.poll_status(),
             }
             while let Ok(bytes) = self.results.try_recv() {
-                self.take_result(&bytes)?;
+                self.take_result(&bytes);
             }
         }
     }
 
     fn finish(&mut self) -> Result<()> {
         tracing::info!(
-            "collector: {} frames in order (up to ticket {}), {} duplicates dropped, {} asked for again",
+            "collector: {} frames in order (up to ticket {}), {} duplicates dropped, {} undecodable results dropped, {} asked for again",
             self.emitted,
             self.next,
             self.duplicates,
+            self.undecodable,
             self.redone
         );
         Ok(())

@@ -96,6 +96,56 @@ fn fixed<const N: usize, T: Copy>(field: &str, values: &[T]) -> Result<[T; N]> {
     })
 }
 
+fn invalid(what: String) -> Error {
+    Error::Decode(format!("edge frame: {what}"))
+}
+
+/// The layout must describe the cloud: kept indices rising and within the
+/// input, and the input exactly the kept points plus the dropped ones.
+fn check_layout(layout: &InputLayout, count: usize) -> Result<()> {
+    let expected = count + layout.dropped.len();
+    if layout.input_points != expected {
+        return Err(invalid(format!(
+            "layout.input_points is {} but the cloud keeps {count} and drops {} points",
+            layout.input_points,
+            layout.dropped.len()
+        )));
+    }
+    match &layout.kept {
+        None if !layout.dropped.is_empty() => Err(invalid("dropped points without the kept indices".into())),
+        Some(kept) if kept.windows(2).any(|w| w[0] >= w[1]) => Err(invalid("layout.kept does not rise".into())),
+        Some(kept) if kept.last().is_some_and(|&i| i as usize >= layout.input_points) => Err(invalid(format!(
+            "layout.kept index {} is beyond the input's {} points",
+            kept.last().unwrap(),
+            layout.input_points
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Every index an annotation holds must point into the cloud or its statistics.
+fn check_annotations(a: &Annotations, count: usize) -> Result<()> {
+    if let Some(g) = &a.knn {
+        if g.k == 0 && count > 0 {
+            return Err(invalid("knn.k is 0".into()));
+        }
+        if let Some(bad) = g.indices.iter().find(|&&j| j as usize >= count) {
+            return Err(invalid(format!("knn index {bad} in a {count}-point cloud")));
+        }
+    }
+    let ids = |name: &str, ids: &Option<Vec<u32>>, stats: usize| -> Result<()> {
+        match ids
+            .as_ref()
+            .and_then(|v| v.iter().find(|&&c| c == 0 || c as usize > stats))
+        {
+            Some(bad) if stats > 0 => Err(invalid(format!("{name} id {bad} outside 1..={stats} (its statistics)"))),
+            _ => Ok(()),
+        }
+    };
+    ids("cluster", &a.cluster, a.clusters.len())?;
+    ids("segment", &a.segment, a.segments.len())
+}
+
 fn box_msg(b: &Box3) -> BoxMsg {
     BoxMsg {
         center: b.center.to_vec(),
@@ -252,6 +302,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
             },
         },
     };
+    check_layout(&layout, count)?;
     if let Some(bad) = msg.weak_labels.iter().find(|l| l.point as usize >= count) {
         return Err(Error::Decode(format!(
             "edge frame: weak label on point {} of a {count}-point cloud",
@@ -306,6 +357,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
             boxes: boxes(&a.boxes)?,
         },
     };
+    check_annotations(&annotations, count)?;
     Ok(Frame {
         seq: msg.seq,
         edge_ticket: Some(msg.ticket),
@@ -470,19 +522,29 @@ mod tests {
             annotations: Annotations {
                 knn: Some(KnnGraph {
                     k: 2,
-                    indices: (0..10).collect(),
+                    indices: (0..10).map(|j| j % 5).collect(),
                     sq_dists: (0..10).map(|v| v as f32).collect(),
                 }),
                 normals: Some(vec![[0.0, 0.0, 1.0]; 5]),
                 curvature: Some(vec![0.0, 0.1, 0.2, 0.3, 1.0]),
                 surface_flags: Some(vec![0, 1, 2, 0, 4]),
                 cluster: Some(vec![1, 1, 2, 2, 3]),
-                clusters: vec![ClusterStats {
-                    size: 2,
-                    centroid: [0.5, 0.0, 1.25],
-                    label: 13,
-                    ..ClusterStats::default()
-                }],
+                clusters: vec![
+                    ClusterStats {
+                        size: 2,
+                        centroid: [0.5, 0.0, 1.25],
+                        label: 13,
+                        ..ClusterStats::default()
+                    },
+                    ClusterStats {
+                        size: 2,
+                        ..ClusterStats::default()
+                    },
+                    ClusterStats {
+                        size: 1,
+                        ..ClusterStats::default()
+                    },
+                ],
                 pseudo_labels: Some(vec![0, 0, 13, 13, 0]),
                 segment: Some(vec![1, 1, 1, 2, 2]),
                 segments: vec![
@@ -548,5 +610,57 @@ mod tests {
         assert!(err.contains("'semantic'"), "{err}");
         let err = decode(&[0xff, 0xff, 0xff]).unwrap_err().to_string();
         assert!(err.starts_with("edge frame:"), "{err}");
+    }
+
+    /// The frame's message with one change made to it, decoded.
+    fn decode_changed(change: impl FnOnce(&mut EdgeFrame)) -> Result<Frame> {
+        let mut msg = EdgeFrame::decode(encode(&full_frame(), 0, EncodeOptions { knn: true }).as_slice()).unwrap();
+        change(&mut msg);
+        decode(&msg.encode_to_vec())
+    }
+
+    #[test]
+    fn indices_out_of_range_are_refused_in_decode() {
+        let err = |change: fn(&mut EdgeFrame)| decode_changed(change).unwrap_err().to_string();
+        let e = err(|m| m.layout.as_mut().unwrap().kept = Some(column_bytes(&[0u32, 1, 3, 4, 7])));
+        assert!(e.contains("beyond the input's 7 points"), "{e}");
+        let e = err(|m| m.layout.as_mut().unwrap().kept = Some(column_bytes(&[0u32, 3, 1, 4, 6])));
+        assert!(e.contains("does not rise"), "{e}");
+        let e = err(|m| m.layout.as_mut().unwrap().input_points = 9);
+        assert!(e.contains("input_points is 9"), "{e}");
+        let e = err(|m| {
+            let knn = m.annotations.as_mut().unwrap().knn.as_mut().unwrap();
+            knn.indices = column_bytes(&[0u32, 1, 2, 3, 4, 5, 0, 1, 2, 3]);
+        });
+        assert!(e.contains("knn index 5 in a 5-point cloud"), "{e}");
+        let e = err(|m| m.annotations.as_mut().unwrap().cluster = Some(column_bytes(&[1u32, 1, 2, 2, 4])));
+        assert!(e.contains("cluster id 4 outside 1..=3"), "{e}");
+        let e = err(|m| m.annotations.as_mut().unwrap().segment = Some(column_bytes(&[0u32, 1, 1, 2, 2])));
+        assert!(e.contains("segment id 0"), "{e}");
+        assert!(decode_changed(|_| {}).is_ok(), "the unchanged frame decodes");
+    }
+
+    #[test]
+    fn flipped_bytes_decode_to_an_error_or_a_consistent_frame_never_a_panic() {
+        let bytes = encode(&full_frame(), 3, EncodeOptions { knn: true });
+        for i in 0..bytes.len() {
+            for flip in [0x01u8, 0x80, 0xff] {
+                let mut b = bytes.clone();
+                b[i] ^= flip;
+                if let Ok(f) = decode(&b) {
+                    // Whatever decodes is safe for every stage and sink to index with.
+                    assert!(f
+                        .layout
+                        .kept
+                        .as_ref()
+                        .is_none_or(|k| k.iter().all(|&j| (j as usize) < f.layout.input_points)));
+                    assert!(f
+                        .annotations
+                        .knn
+                        .as_ref()
+                        .is_none_or(|g| g.indices.iter().all(|&j| (j as usize) < f.len())));
+                }
+            }
+        }
     }
 }
