@@ -20,7 +20,8 @@ const SIDEWALK: u16 = 11;
 fn truth_frame(stamp: u64) -> Frame {
     let mut cloud = PointCloud::default();
     for i in 0..6 {
-        cloud.push(i as f32, 0.0, 0.0, 0.5);
+        // Off the origin: a point at exactly (0, 0, 0) is a no-return.
+        cloud.push(i as f32 + 1.0, 0.0, 0.0, 0.5);
     }
     let mut f = Frame::new(0, stamp, "velo_link", cloud);
     f.truth = Some(GroundTruth {

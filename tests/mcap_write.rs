@@ -256,3 +256,58 @@ fn output_is_finished_when_a_stage_fails() {
     );
     assert!(stamps.len() <= 2);
 }
+
+#[test]
+fn no_return_points_are_written_back_but_not_processed() {
+    use lidarflow::frame::GroundTruth;
+    use lidarflow::io::drive_log::DriveLogWriter;
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("log.mcap");
+    let classes = Arc::new(ClassTable::default());
+    let mut cloud = PointCloud::default();
+    for p in [[1.0, 2.0, 3.0], [0.0, 0.0, 0.0], [4.0, 5.0, 6.0]] {
+        cloud.push(p[0], p[1], p[2], 0.5);
+    }
+    let mut frame = Frame::new(0, 1_000, "os_lidar", cloud);
+    frame.truth = Some(GroundTruth {
+        semantic: Some(vec![9, 0, 11]),
+        instance: Some(vec![0, 0, 0]),
+        ..Default::default()
+    });
+    let mut w = DriveLogWriter::create(&log, "/sim", classes.clone()).unwrap();
+    w.write(&frame).unwrap();
+    w.finish().unwrap();
+
+    // By default the origin point is a no-return: out of the working cloud, truth aligned without it.
+    let read = McapReader::open(&log, ReadOptions::default())
+        .unwrap()
+        .next_frame()
+        .unwrap()
+        .unwrap();
+    assert_eq!(read.points.x, vec![1.0, 4.0]);
+    assert_eq!(read.layout.input_points, 3);
+    assert_eq!(read.truth.as_ref().unwrap().semantic.as_deref(), Some(&[9u16, 11][..]));
+    // Every input point is still written, the no-return with label 0 and its own coordinates.
+    let out = dir.path().join("out.mcap");
+    let mut labelled = read.clone();
+    labelled.annotations.semantic = Some(vec![9, 11]);
+    let mut sink = OutputLog::create(&out, OutputLogOptions::default(), classes).unwrap();
+    sink.write(&labelled).unwrap();
+    sink.finish().unwrap();
+    let topics = ReadOptions {
+        topics: vec!["/lidarflow/labels".into()],
+        keep_no_returns: true,
+        ..Default::default()
+    };
+    let back = McapReader::open(&out, topics).unwrap().next_frame().unwrap().unwrap();
+    assert_eq!(back.points.x, vec![1.0, 0.0, 4.0]);
+    assert_eq!(back.annotations.semantic.as_deref(), Some(&[9u16, 0, 11][..]));
+    // Asked to keep them, the reader processes all three.
+    let keep = ReadOptions {
+        keep_no_returns: true,
+        ..Default::default()
+    };
+    let all = McapReader::open(&log, keep).unwrap().next_frame().unwrap().unwrap();
+    assert_eq!(all.len(), 3);
+    assert_eq!(all.layout.kept, None);
+}

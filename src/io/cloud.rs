@@ -1,7 +1,7 @@
 //! Which decoder a recorded point cloud needs, chosen by schema name and
 //! message encoding, and the decoding itself.
 
-use super::packed::{DecodedCloud, PackedField};
+use super::packed::{DecodeOptions, DecodedCloud, PackedField};
 use super::{foxglove, ros};
 use crate::error::{Error, Result};
 use crate::frame::Ecosystem;
@@ -65,8 +65,14 @@ impl CloudFormat {
         }
     }
 
-    /// Decode one message; `label_fields` are integer columns to read as well.
+    /// Decode one message with the default [`DecodeOptions`]; `label_fields`
+    /// are integer columns to read as well.
     pub fn decode(self, data: &[u8], label_fields: &[&str]) -> Result<CloudMessage> {
+        self.decode_with(data, label_fields, DecodeOptions::default())
+    }
+
+    /// Decode one message; `label_fields` are integer columns to read as well.
+    pub fn decode_with(self, data: &[u8], label_fields: &[&str], options: DecodeOptions) -> Result<CloudMessage> {
         match self {
             Self::Ros2 | Self::Ros1 => {
                 let msg = if self == Self::Ros2 {
@@ -77,7 +83,7 @@ impl CloudFormat {
                 Ok(CloudMessage {
                     stamp_ns: msg.stamp_ns,
                     frame_id: msg.frame_id.to_string(),
-                    cloud: msg.packed.decode(label_fields)?,
+                    cloud: msg.packed.decode_with(label_fields, options)?,
                     fields: msg.packed.fields,
                 })
             }
@@ -88,7 +94,7 @@ impl CloudFormat {
                     foxglove::decode_pointcloud_json(data)?
                 };
                 let packed = foxglove::packed_view(&msg)?;
-                let cloud = packed.decode(label_fields)?;
+                let cloud = packed.decode_with(label_fields, options)?;
                 let fields = packed.fields;
                 Ok(CloudMessage {
                     stamp_ns: msg.timestamp.map_or(0, |t| t.to_ns()),

@@ -18,6 +18,7 @@ use super::mcap_feed::Feed;
 
 use super::cloud::{unsupported, CloudFormat, CloudMessage};
 use super::foxglove;
+use super::packed::DecodeOptions;
 use crate::error::{Error, Result};
 use crate::frame::{Annotations, Frame, GroundTruth, RecordedChannel, RecordedMessage, RecordedSchema};
 
@@ -32,6 +33,8 @@ pub struct ReadOptions {
     pub end: u64,
     /// Start again at the end.
     pub looping: bool,
+    /// Keep points at exactly (0, 0, 0) (by default they are no-returns: out of the working cloud).
+    pub keep_no_returns: bool,
 }
 
 impl Default for ReadOptions {
@@ -41,6 +44,7 @@ impl Default for ReadOptions {
             start: 0,
             end: u64::MAX,
             looping: false,
+            keep_no_returns: false,
         }
     }
 }
@@ -236,7 +240,12 @@ impl McapReader {
     }
 
     fn decode_cloud(&self, format: CloudFormat, m: &Message<'_>, labels: &[&str]) -> Result<CloudMessage> {
-        format.decode(&m.data, labels).map_err(|e| self.message_error(m, e))
+        let options = DecodeOptions {
+            keep_no_returns: self.options.keep_no_returns,
+        };
+        format
+            .decode_with(&m.data, labels, options)
+            .map_err(|e| self.message_error(m, e))
     }
 
     /// The boxes of a foxglove.SceneUpdate message.

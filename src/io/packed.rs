@@ -50,6 +50,16 @@ pub struct DecodedCloud {
     pub labels: Vec<(String, Vec<u32>)>,
 }
 
+/// Which input points become working points.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DecodeOptions {
+    /// Keep points at exactly (0, 0, 0). Many drivers (Ouster, some Velodyne and
+    /// Livox setups) publish a beam that got no return as the origin; by default
+    /// such points are treated like NaN ones: kept in the input layout, so every
+    /// input point is still written, but out of the working cloud.
+    pub keep_no_returns: bool,
+}
+
 /// Names under which intensity is recorded.
 const INTENSITY: &[&str] = &["intensity", "i", "reflectance", "reflectivity"];
 /// Names under which per-point time is recorded.
@@ -187,8 +197,15 @@ impl Packed<'_> {
         out
     }
 
-    /// Decode into columns, dropping non-finite points (kept in the index map).
+    /// Decode into columns, dropping non-finite points and no-return points at
+    /// the origin (kept in the index map).
     pub fn decode(&self, label_fields: &[&str]) -> Result<DecodedCloud> {
+        self.decode_with(label_fields, DecodeOptions::default())
+    }
+
+    /// Decode into columns, dropping non-finite points and, unless `options`
+    /// keep them, no-return points at the origin (kept in the index map).
+    pub fn decode_with(&self, label_fields: &[&str], options: DecodeOptions) -> Result<DecodedCloud> {
         self.validate()?;
         let [fx, fy, fz] = ["x", "y", "z"].map(|n| self.field(&[n]));
         let (Some(fx), Some(fy), Some(fz)) = (fx, fy, fz) else {
@@ -229,7 +246,13 @@ impl Packed<'_> {
             .filter_map(|name| self.field(&[name]).map(|f| (name.to_string(), self.column_u32(f))))
             .collect();
 
-        let finite = |i: usize| cloud.x[i].is_finite() && cloud.y[i].is_finite() && cloud.z[i].is_finite();
+        let finite = |i: usize| {
+            let (x, y, z) = (cloud.x[i], cloud.y[i], cloud.z[i]);
+            x.is_finite()
+                && y.is_finite()
+                && z.is_finite()
+                && (options.keep_no_returns || x != 0.0 || y != 0.0 || z != 0.0)
+        };
         let mut layout = InputLayout::identity(n);
         if !(0..n).all(finite) {
             let kept: Vec<u32> = (0..n).filter(|&i| finite(i)).map(|i| i as u32).collect();
@@ -414,6 +437,46 @@ mod tests {
         assert_eq!(x[1].to_bits(), 0x7fc0_1234);
         assert_eq!(y[2], f32::INFINITY);
         assert_eq!(x[3], 7.0);
+    }
+
+    #[test]
+    fn points_at_the_origin_are_no_returns_unless_kept() {
+        let fields = vec![
+            field("x", 0, Scalar::F32),
+            field("y", 4, Scalar::F32),
+            field("z", 8, Scalar::F32),
+            field("semantic", 12, Scalar::U32),
+        ];
+        let values: [[f32; 3]; 4] = [[1.0, 2.0, 3.0], [0.0, 0.0, 0.0], [-0.0, 0.0, 0.0], [0.0, 0.0, 4.0]];
+        let mut data = Vec::new();
+        for (i, v) in values.iter().enumerate() {
+            data.extend(v.iter().flat_map(|c| c.to_le_bytes()));
+            data.extend((i as u32 + 10).to_le_bytes());
+        }
+        let p = Packed {
+            fields,
+            point_step: 16,
+            row_step: 64,
+            width: 4,
+            height: 1,
+            big_endian: false,
+            data: &data,
+        };
+        let d = p.decode(&["semantic"]).unwrap();
+        assert_eq!(
+            d.points.z,
+            vec![3.0, 4.0],
+            "(0, 0, 0) and (-0, 0, 0) are no-returns; (0, 0, 4) is a point"
+        );
+        assert_eq!(d.layout.kept, Some(vec![0, 3]));
+        assert_eq!(d.layout.input_points, 4);
+        assert_eq!(d.labels[0].1, vec![10, 13]);
+        // The input's own bits come back for every point, the sign of -0 included.
+        let [x, _, _, _] = d.layout.input_columns(&d.points);
+        assert_eq!(x[2].to_bits(), (-0.0f32).to_bits());
+        let kept = p.decode_with(&[], DecodeOptions { keep_no_returns: true }).unwrap();
+        assert_eq!(kept.points.len(), 4);
+        assert_eq!(kept.layout.kept, None);
     }
 
     #[test]

@@ -17,6 +17,7 @@ use super::{OpSpec, ParamDefault, ParamKind, ParamSpec, Params};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::io::cloud::CloudFormat;
+use crate::io::packed::DecodeOptions;
 use crate::runtime::{NodeBody, Role, Source, StopHandle};
 
 pub(super) const SPEC: OpSpec = OpSpec {
@@ -26,6 +27,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
     params: with_session_params![
         ParamSpec { name: "key", kind: ParamKind::Str, default: ParamDefault::Value("\"\""), doc: "key expression, e.g. 0/velodyne_points/** (rmw_zenoh) or velodyne_points (zenoh-bridge-ros2dds); must be set" },
         ParamSpec { name: "encoding", kind: ParamKind::Choice(&["auto", "ros2", "foxglove"]), default: ParamDefault::Value("\"auto\""), doc: "payload format; auto = by the sample's encoding" },
+        ParamSpec { name: "keep_no_returns", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "keep points at exactly (0, 0, 0); by default they are no-returns, published back but not processed" },
         ParamSpec { name: "buffer", kind: ParamKind::Int { min: 1, max: 1024 }, default: ParamDefault::Value("4"), doc: "samples held before the oldest is dropped" },
     ],
     replicable: false,
@@ -44,6 +46,7 @@ pub struct ZenohSource {
     _subscriber: zenoh::pubsub::Subscriber<()>,
     rx: Receiver<Received>,
     encoding: String,
+    decode: DecodeOptions,
     dropped: Arc<AtomicU64>,
     seq: u64,
 }
@@ -89,6 +92,9 @@ impl ZenohSource {
             _subscriber: subscriber,
             rx,
             encoding: p.str("encoding").to_string(),
+            decode: DecodeOptions {
+                keep_no_returns: p.bool("keep_no_returns"),
+            },
             dropped,
             seq: 0,
         })
@@ -115,7 +121,7 @@ impl Source for ZenohSource {
             };
             let format = self.format(&r.encoding);
             let decoded = format
-                .decode(&r.payload, &[])
+                .decode_with(&r.payload, &[], self.decode)
                 .map_err(|e| Error::Decode(format!("zenoh key '{}': {e}", r.key)))?;
             let mut frame = Frame::new(self.seq, decoded.stamp_ns, decoded.frame_id, decoded.cloud.points);
             frame.layout = decoded.cloud.layout;
