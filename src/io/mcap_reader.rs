@@ -14,7 +14,7 @@ use std::sync::Arc;
 use mcap::{Channel, Message, Summary};
 
 pub use super::mcap_feed::read_summary;
-use super::mcap_feed::Feed;
+use super::mcap_feed::{usable_summary, Feed};
 
 use super::cloud::{unsupported, CloudFormat, CloudMessage};
 use super::foxglove;
@@ -158,13 +158,7 @@ impl McapReader {
     /// Open a file; errors name the file.
     pub fn open(path: &Path, options: ReadOptions) -> Result<Self> {
         let mut file = File::open(path).map_err(|e| Error::file(path, e))?;
-        let summary = match read_summary(&mut file) {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::warn!("{}: no usable summary ({e}); reading linearly", path.display());
-                None
-            }
-        };
+        let summary = usable_summary(&mut file, path)?;
         let mut roles = HashMap::new();
         let mut total = None;
         if let Some(summary) = summary.as_ref().filter(|s| !s.chunk_indexes.is_empty()) {
