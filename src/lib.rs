@@ -41,4 +41,4 @@ pub mod weak_labels;
 
 pub use error::{ConfigError, Error, Result};
 pub use frame::{ClassTable, Frame, PointCloud};
-pub use runtime::{Operator, Pipeline, RunOptions, RunReport, Sink, Source, StopHandle};
+pub use runtime::{Operator, Pipeline, RunOptions, RunReport, Sink, Source, SourceLosses, StopHandle};

@@ -102,3 +102,57 @@ fn a_peer_that_goes_away_and_comes_back_is_picked_up_again() {
         "frames from both peers were decoded"
     );
 }
+
+#[test]
+fn a_sample_that_does_not_decode_is_skipped_and_counted() {
+    use zenoh::Wait;
+    // Our own publisher listens; the pipeline connects to it.
+    let port = common::free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let publisher =
+        lidarflow::io::zenoh_session::open_session("peer", &[], std::slice::from_ref(&endpoint), false).unwrap();
+    let text = format!(
+        "[[node]]\nid = \"source\"\nop = \"zenoh-source\"\nkey = \"lidarflow-test/bad\"\nconnect = [\"{endpoint}\"]\nbuffer = 16\n\n\
+         [[node]]\nid = \"sink\"\nop = \"null-sink\"\ninputs = [\"source\"]\n"
+    );
+    let pipeline = PipelineFile::parse(&text, "bad-sample.toml")
+        .unwrap()
+        .build(&BuildContext::default())
+        .unwrap();
+    let stop = StopHandle::new();
+    let options = RunOptions {
+        stop: stop.clone(),
+        progress: false,
+    };
+    let runner = std::thread::spawn(move || pipeline.run(&options).unwrap());
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while publisher.info().peers_zid().wait().next().is_none() {
+        assert!(std::time::Instant::now() < deadline, "the pipeline never connected");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500)); // the subscription reaches us
+    let mut cloud = lidarflow::PointCloud::default();
+    for i in 0..100 {
+        cloud.push(i as f32 * 0.1, 1.0, 2.0, 0.5);
+    }
+    let frame = lidarflow::Frame::new(0, 1_000, "velo_link", cloud);
+    let mut good = Vec::new();
+    lidarflow::io::labelled::encode_labels(&frame, true, &mut good);
+    let key = "lidarflow-test/bad";
+    publisher.put(key, good.clone()).wait().unwrap();
+    publisher.put(key, vec![0u8, 1, 0, 0, 9, 9, 9]).wait().unwrap(); // a CDR header and nothing after
+    publisher.put(key, good.clone()).wait().unwrap();
+    publisher.put(key, good).wait().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    stop.stop();
+    let report = runner.join().unwrap();
+    assert!(
+        report.error.is_none(),
+        "the live pipeline kept running: {:?}",
+        report.error
+    );
+    let source = report.node("source").unwrap();
+    assert_eq!(source.frames_out, 3, "the three good clouds");
+    assert_eq!(source.failed, 1, "the bad one, counted in the metrics");
+    assert_eq!(report.node("sink").unwrap().frames_in, 3);
+}

@@ -18,12 +18,12 @@ use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::io::cloud::CloudFormat;
 use crate::io::packed::DecodeOptions;
-use crate::runtime::{NodeBody, Role, Source, StopHandle};
+use crate::runtime::{NodeBody, Role, Source, SourceLosses, StopHandle};
 
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "zenoh-source",
     role: Role::Source,
-    summary: "Subscribes to a key expression and decodes each sample as a point cloud (ROS 2 CDR PointCloud2 or foxglove.PointCloud protobuf). A full queue drops the oldest sample; drops are counted.",
+    summary: "Subscribes to a key expression and decodes each sample as a point cloud (ROS 2 CDR PointCloud2 or foxglove.PointCloud protobuf). A sample that does not decode is skipped; a full queue drops the oldest sample; both are counted in the node's metrics (failed, dropped).",
     params: with_session_params![
         ParamSpec { name: "key", kind: ParamKind::Str, default: ParamDefault::Value("\"\""), doc: "key expression, e.g. 0/velodyne_points/** (rmw_zenoh) or velodyne_points (zenoh-bridge-ros2dds); must be set" },
         ParamSpec { name: "encoding", kind: ParamKind::Choice(&["auto", "ros2", "foxglove"]), default: ParamDefault::Value("\"auto\""), doc: "payload format; auto = by the sample's encoding" },
@@ -48,6 +48,7 @@ pub struct ZenohSource {
     encoding: String,
     decode: DecodeOptions,
     dropped: Arc<AtomicU64>,
+    malformed: u64,
     seq: u64,
 }
 
@@ -96,6 +97,7 @@ impl ZenohSource {
                 keep_no_returns: p.bool("keep_no_returns"),
             },
             dropped,
+            malformed: 0,
             seq: 0,
         })
     }
@@ -120,9 +122,15 @@ impl Source for ZenohSource {
                 continue;
             };
             let format = self.format(&r.encoding);
-            let decoded = format
-                .decode_with(&r.payload, &[], self.decode)
-                .map_err(|e| Error::Decode(format!("zenoh key '{}': {e}", r.key)))?;
+            // A live sensor does not stop for one bad sample: skip it and count it.
+            let decoded = match format.decode_with(&r.payload, &[], self.decode) {
+                Ok(d) => d,
+                Err(e) => {
+                    self.malformed += 1;
+                    tracing::warn!("zenoh-source: skipped a sample on '{}' that does not decode: {e}", r.key);
+                    continue;
+                }
+            };
             let mut frame = Frame::new(self.seq, decoded.stamp_ns, decoded.frame_id, decoded.cloud.points);
             frame.layout = decoded.cloud.layout;
             frame.topic = r.key;
@@ -137,6 +145,16 @@ impl Source for ZenohSource {
         if dropped > 0 {
             tracing::warn!("zenoh-source: {dropped} samples dropped (the pipeline was slower than the sensor)");
         }
+        if self.malformed > 0 {
+            tracing::warn!("zenoh-source: {} samples skipped that did not decode", self.malformed);
+        }
         Ok(())
+    }
+
+    fn losses(&self) -> SourceLosses {
+        SourceLosses {
+            malformed: self.malformed,
+            dropped: self.dropped.load(Ordering::Relaxed),
+        }
     }
 }

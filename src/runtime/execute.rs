@@ -120,9 +120,10 @@ pub(super) fn execute(mut nodes: Vec<Node>, order: &[usize], options: &RunOption
             op: n.op.clone(),
             frames_in: stats.frames_in,
             frames_out: stats.frames_out,
-            dropped: edge
-                .as_ref()
-                .map_or(0, |e| e.dropped.load(std::sync::atomic::Ordering::Relaxed)),
+            dropped: stats.dropped
+                + edge
+                    .as_ref()
+                    .map_or(0, |e| e.dropped.load(std::sync::atomic::Ordering::Relaxed)),
             failed: stats.failed,
             latency_ms: Latency::from_ns(&mut stats.latencies_ns),
             busy_s: stats.busy.as_secs_f64(),

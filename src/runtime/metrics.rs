@@ -11,6 +11,8 @@ pub(crate) struct ThreadStats {
     pub frames_in: u64,
     pub frames_out: u64,
     pub failed: u64,
+    /// Input lost before the node's edges (a live source's own drops).
+    pub dropped: u64,
     pub busy: Duration,
     /// Per-frame time spent in the node's own code, nanoseconds.
     pub latencies_ns: Vec<u64>,
@@ -26,6 +28,7 @@ impl ThreadStats {
         self.frames_in += other.frames_in;
         self.frames_out += other.frames_out;
         self.failed += other.failed;
+        self.dropped += other.dropped;
         self.busy += other.busy;
         self.latencies_ns.extend(other.latencies_ns);
     }
@@ -72,9 +75,11 @@ pub struct NodeReport {
     pub frames_in: u64,
     /// Frames passed on (sources: produced).
     pub frames_out: u64,
-    /// Frames dropped on this node's input edge (`drop-oldest`).
+    /// Frames dropped on this node's input edge (`drop-oldest`); for a live
+    /// source, the samples it dropped because the pipeline was behind.
     pub dropped: u64,
-    /// Frames that failed and were skipped (`on_error = "skip"`).
+    /// Frames that failed and were skipped (`on_error = "skip"`); for a live
+    /// source, also the samples it could not decode.
     pub failed: u64,
     /// Time per frame in the node's own code.
     pub latency_ms: Latency,

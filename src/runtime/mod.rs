@@ -26,6 +26,6 @@ pub use config::{NodeConfig, OnError};
 pub use edge::Policy;
 pub use graph::Role;
 pub use metrics::{Latency, NodeReport, RunReport};
-pub use operator::{Operator, OperatorFactory, Sink, Source, StopHandle};
+pub use operator::{Operator, OperatorFactory, Sink, Source, SourceLosses, StopHandle};
 
 pub(crate) use graph::{check_graph, GraphNode};

@@ -22,6 +22,22 @@ pub trait Source: Send {
     fn finish(&mut self) -> Result<()> {
         Ok(())
     }
+
+    /// Input the source lost before it became frames, reported in the node's
+    /// metrics (`failed`, `dropped`) at the end of the run.
+    fn losses(&self) -> SourceLosses {
+        SourceLosses::default()
+    }
+}
+
+/// What a source lost of its input: a live source cannot stop for a bad
+/// sample, nor wait for a slow pipeline.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SourceLosses {
+    /// Messages skipped because they could not be decoded.
+    pub malformed: u64,
+    /// Messages dropped because the pipeline was behind (drop-oldest).
+    pub dropped: u64,
 }
 
 /// Transforms one frame at a time: a processing stage.

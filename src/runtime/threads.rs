@@ -91,6 +91,9 @@ pub(super) fn run_source(
     if let Err(e) = guarded(|| source.finish()) {
         ctx.fail(SeqLabel::Finish, e, &mut stats);
     }
+    let losses = source.losses();
+    stats.failed += losses.malformed;
+    stats.dropped += losses.dropped;
     stats
 }
 
