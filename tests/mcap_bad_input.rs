@@ -59,15 +59,26 @@ fn short_data() -> Vec<u8> {
 }
 
 /// Write messages `(topic, schema, payload)` at log times 100, 200, ...
+/// A log of `messages`, the i-th logged at 100·(i + 1) ns.
 fn write_log(path: &Path, messages: &[(&str, &str, Vec<u8>)]) {
+    let timed: Vec<(&str, &str, u64, Vec<u8>)> = messages
+        .iter()
+        .enumerate()
+        .map(|(i, (topic, schema, data))| (*topic, *schema, 100 * (i as u64 + 1), data.clone()))
+        .collect();
+    write_log_at(path, &timed);
+}
+
+/// A log of `(topic, schema, log time, data)` messages, in that order.
+fn write_log_at(path: &Path, messages: &[(&str, &str, u64, Vec<u8>)]) {
     let mut w = mcap::Writer::new(BufWriter::new(std::fs::File::create(path).unwrap())).unwrap();
     let mut ids = BTreeMap::new();
-    for (i, (topic, schema, data)) in messages.iter().enumerate() {
+    for (i, (topic, schema, t, data)) in messages.iter().enumerate() {
         let id = *ids.entry((topic.to_string(), schema.to_string())).or_insert_with(|| {
             let s = w.add_schema(schema, "ros2msg", b"").unwrap();
             w.add_channel(s, topic, "cdr", &BTreeMap::new()).unwrap()
         });
-        let t = 100 * (i as u64 + 1);
+        let t = *t;
         w.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: id,
@@ -217,4 +228,55 @@ fn inspect_reports_channels_fields_and_ranges() {
         damaged.contains("warning:") && damaged.contains("truncated after byte"),
         "{damaged}"
     );
+}
+
+#[test]
+fn frames_that_fail_still_pass_their_input_messages_through() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("mixed.mcap");
+    let out = dir.path().join("out.mcap");
+    let xyz = [f32_field("x", 0), f32_field("y", 4), f32_field("z", 8)];
+    let good = cloud(&xyz, 12, 3);
+    let pc = ros::POINTCLOUD2_ROS2;
+    // A cloud that does not decode (300), and a frame whose truth does not (500).
+    let messages = [
+        ("/points", pc, 100, good.clone()),
+        ("/imu", "sensor_msgs/msg/Imu", 200, vec![1, 2, 3]),
+        ("/points", pc, 300, short_data()),
+        ("/imu", "sensor_msgs/msg/Imu", 400, vec![4, 5, 6]),
+        ("/points", pc, 500, good.clone()),
+        ("/sim/truth/labels", pc, 500, short_data()),
+        ("/imu", "sensor_msgs/msg/Imu", 600, vec![7, 8, 9]),
+        ("/points", pc, 700, good),
+    ];
+    write_log_at(&input, &messages);
+    let text = format!(
+        "[[node]]\nid = \"source\"\nop = \"mcap-source\"\npath = \"{}\"\non_error = \"skip\"\n\n[[node]]\nid = \"sink\"\nop = \"mcap-sink\"\ninputs = [\"source\"]\npath = \"{}\"\n",
+        input.display(),
+        out.display()
+    );
+    let report = PipelineFile::parse(&text, "skip.toml")
+        .unwrap()
+        .build(&BuildContext::default())
+        .unwrap()
+        .run(&Default::default())
+        .unwrap();
+    assert!(report.error.is_none(), "{:?}", report.error);
+    assert_eq!(report.node("source").unwrap().failed, 2);
+    assert_eq!(report.node("sink").unwrap().frames_in, 2, "the frames at 100 and 700");
+    // Every input message is in the output, unchanged.
+    let bytes = std::fs::read(&out).unwrap();
+    let mut got: Vec<(String, u64, Vec<u8>)> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| !m.channel.topic.starts_with("/lidarflow/"))
+        .map(|m| (m.channel.topic.clone(), m.log_time, m.data.into_owned()))
+        .collect();
+    got.sort();
+    let mut want: Vec<(String, u64, Vec<u8>)> = messages
+        .iter()
+        .map(|(topic, _, t, d)| (topic.to_string(), *t, d.clone()))
+        .collect();
+    want.sort();
+    assert_eq!(got, want);
 }

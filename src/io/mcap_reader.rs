@@ -152,6 +152,8 @@ pub struct McapReader {
     processed_topics: BTreeMap<String, u64>,
     /// The input's channels as recorded, shared by every message of a channel.
     recorded_channels: HashMap<u16, Arc<RecordedChannel>>,
+    /// Input messages of frames that failed, passed through with the next frame.
+    orphans: Vec<RecordedMessage>,
 }
 
 impl McapReader {
@@ -211,6 +213,7 @@ impl McapReader {
             done: false,
             processed_topics: BTreeMap::new(),
             recorded_channels: HashMap::new(),
+            orphans: Vec::new(),
         })
     }
 
@@ -364,7 +367,13 @@ impl McapReader {
     fn frame_from(&mut self, format: CloudFormat, m: Message<'static>) -> Result<Frame> {
         // Reading lidarflow's own output as the cloud (`lidarflow eval` does): its labels come along.
         let own = is_own_output(&m.channel);
-        let decoded = self.decode_cloud(format, &m, if own { &OWN_LABELS } else { &[] })?;
+        let decoded = match self.decode_cloud(format, &m, if own { &OWN_LABELS } else { &[] }) {
+            Ok(d) => d,
+            Err(e) => {
+                self.orphan(m);
+                return Err(e);
+            }
+        };
         let mut annotations = Annotations::default();
         if own {
             read_own_labels(&decoded, &mut annotations);
@@ -376,32 +385,63 @@ impl McapReader {
         frame.topic = m.channel.topic.clone();
         frame.ecosystem = format.ecosystem();
         *self.processed_topics.entry(frame.topic.clone()).or_default() += 1;
+        // Input messages of frames that failed before this one go out with it.
+        frame.passthrough.append(&mut self.orphans);
         // Truth logged at the same time before the cloud belongs to it.
-        for early in std::mem::take(&mut self.carry) {
-            let role = self.role(&early.channel)?;
-            if early.log_time == frame.log_time_ns {
-                self.attach(&mut frame, role, &early)?;
+        let mut early = std::mem::take(&mut self.carry).into_iter();
+        while let Some(e) = early.next() {
+            let attached = self.role(&e.channel).and_then(|role| {
+                if e.log_time == frame.log_time_ns {
+                    self.attach(&mut frame, role, &e)
+                } else {
+                    Ok(())
+                }
+            });
+            self.keep(&mut frame, e);
+            if let Err(err) = attached {
+                self.abandon(frame, early.chain([m]));
+                return Err(err);
             }
-            self.keep(&mut frame, early);
         }
         self.keep(&mut frame, m);
         Ok(frame)
     }
 
+    /// Keep an input message of a frame that failed, for the next frame's passthrough.
+    fn orphan(&mut self, m: Message<'static>) {
+        if self.pass == 0 {
+            let recorded = self.recorded(m);
+            self.orphans.push(recorded);
+        }
+    }
+
+    /// A frame that failed: its input messages, and `rest` taken for it, go out with the next frame.
+    fn abandon(&mut self, frame: Frame, rest: impl IntoIterator<Item = Message<'static>>) {
+        self.orphans.extend(frame.passthrough);
+        for m in rest {
+            self.orphan(m);
+        }
+    }
+
+    fn recorded(&mut self, m: Message<'static>) -> RecordedMessage {
+        let channel = self
+            .recorded_channels
+            .entry(m.channel.id)
+            .or_insert_with(|| Arc::new(recorded_channel(&m.channel)))
+            .clone();
+        RecordedMessage {
+            channel,
+            sequence: m.sequence,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+            data: m.data.into_owned(),
+        }
+    }
+
     fn keep(&mut self, frame: &mut Frame, m: Message<'static>) {
         if self.pass == 0 {
-            let channel = self
-                .recorded_channels
-                .entry(m.channel.id)
-                .or_insert_with(|| Arc::new(recorded_channel(&m.channel)))
-                .clone();
-            frame.passthrough.push(RecordedMessage {
-                channel,
-                sequence: m.sequence,
-                log_time: m.log_time,
-                publish_time: m.publish_time,
-                data: m.data.into_owned(),
-            });
+            let recorded = self.recorded(m);
+            frame.passthrough.push(recorded);
         }
     }
 }
@@ -458,7 +498,11 @@ impl McapReader {
                 (ChannelRole::Process(format), None) => current = Some(self.frame_from(format, m)?),
                 (ChannelRole::Other, Some(frame)) => self.keep(frame, m),
                 (_, Some(frame)) if m.log_time == frame.log_time_ns => {
-                    self.attach(frame, role, &m)?;
+                    if let Err(e) = self.attach(frame, role, &m) {
+                        let failed = current.take().expect("matched Some");
+                        self.abandon(failed, [m]);
+                        return Err(e);
+                    }
                     self.keep(frame, m);
                 }
                 (_, _) => self.carry.push(m),
@@ -479,6 +523,13 @@ impl McapReader {
     pub fn report(&self) {
         for (topic, n) in &self.processed_topics {
             tracing::info!("{}: read {n} clouds from {topic}", self.path.display());
+        }
+        if !self.orphans.is_empty() {
+            tracing::warn!(
+                "{}: {} input messages of frames that failed at the end of the log had no later frame to go out with",
+                self.path.display(),
+                self.orphans.len()
+            );
         }
     }
 }
