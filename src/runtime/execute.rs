@@ -125,7 +125,7 @@ pub(super) fn execute(mut nodes: Vec<Node>, order: &[usize], options: &RunOption
                     .as_ref()
                     .map_or(0, |e| e.dropped.load(std::sync::atomic::Ordering::Relaxed)),
             failed: stats.failed,
-            latency_ms: Latency::from_ns(&mut stats.latencies_ns),
+            latency_ms: Latency::of(stats),
             busy_s: stats.busy.as_secs_f64(),
             queue_max: edge
                 .as_ref()

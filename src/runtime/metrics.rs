@@ -3,10 +3,17 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use hdrhistogram::Histogram;
 use serde::Serialize;
 
+/// Latencies from 1 ns to an hour, to 3 significant digits (±0.1%): a few
+/// hundred KB per node however long a live run goes.
+fn latency_histogram() -> Histogram<u32> {
+    Histogram::new_with_bounds(1, 3_600_000_000_000, 3).expect("constant, valid bounds")
+}
+
 /// What one thread of a node measured; replicas' counts are merged.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub(crate) struct ThreadStats {
     pub frames_in: u64,
     pub frames_out: u64,
@@ -15,13 +22,31 @@ pub(crate) struct ThreadStats {
     pub dropped: u64,
     pub busy: Duration,
     /// Per-frame time spent in the node's own code, nanoseconds.
-    pub latencies_ns: Vec<u64>,
+    pub latencies: Histogram<u32>,
+    /// The slowest frame exactly, nanoseconds.
+    pub max_ns: u64,
+}
+
+impl Default for ThreadStats {
+    fn default() -> Self {
+        Self {
+            frames_in: 0,
+            frames_out: 0,
+            failed: 0,
+            dropped: 0,
+            busy: Duration::ZERO,
+            latencies: latency_histogram(),
+            max_ns: 0,
+        }
+    }
 }
 
 impl ThreadStats {
     pub fn record(&mut self, took: Duration) {
         self.busy += took;
-        self.latencies_ns.push(took.as_nanos() as u64);
+        let ns = took.as_nanos().min(u64::MAX as u128) as u64;
+        self.latencies.saturating_record(ns.max(1));
+        self.max_ns = self.max_ns.max(ns);
     }
 
     pub fn merge(&mut self, other: ThreadStats) {
@@ -30,7 +55,10 @@ impl ThreadStats {
         self.failed += other.failed;
         self.dropped += other.dropped;
         self.busy += other.busy;
-        self.latencies_ns.extend(other.latencies_ns);
+        self.latencies
+            .add(&other.latencies)
+            .expect("histograms of the same bounds");
+        self.max_ns = self.max_ns.max(other.max_ns);
     }
 }
 
@@ -46,20 +74,17 @@ pub struct Latency {
 }
 
 impl Latency {
-    /// Percentiles of a set of durations in nanoseconds.
-    pub fn from_ns(samples: &mut [u64]) -> Self {
-        if samples.is_empty() {
+    /// Percentiles of a node's latency histogram (to its ±0.1%), and its exact maximum, in ms.
+    pub(crate) fn of(stats: &ThreadStats) -> Self {
+        let h = &stats.latencies;
+        if h.is_empty() {
             return Self::default();
         }
-        samples.sort_unstable();
-        let rank = |q: f64| {
-            let r = (q * samples.len() as f64).ceil() as usize;
-            samples[r.clamp(1, samples.len()) - 1] as f64 / 1e6
-        };
+        let ms = |ns: u64| ns as f64 / 1e6;
         Self {
-            p50: rank(0.50),
-            p99: rank(0.99),
-            max: *samples.last().unwrap() as f64 / 1e6,
+            p50: ms(h.value_at_quantile(0.50)),
+            p99: ms(h.value_at_quantile(0.99)),
+            max: ms(stats.max_ns),
         }
     }
 }
@@ -156,13 +181,48 @@ impl RunReport {
 mod tests {
     use super::*;
 
+    fn stats_of(ms: impl IntoIterator<Item = f64>) -> ThreadStats {
+        let mut s = ThreadStats::default();
+        for v in ms {
+            s.record(Duration::from_secs_f64(v / 1e3));
+        }
+        s
+    }
+
+    fn within(got: f64, want: f64) -> bool {
+        (got - want).abs() <= want * 1e-3
+    }
+
     #[test]
-    fn nearest_rank_percentiles() {
-        let mut ns: Vec<u64> = (1..=100).map(|i| i * 1_000_000).collect();
-        let l = Latency::from_ns(&mut ns);
-        assert_eq!((l.p50, l.p99, l.max), (50.0, 99.0, 100.0));
-        let mut one = vec![2_500_000];
-        assert_eq!(Latency::from_ns(&mut one).p99, 2.5);
-        assert_eq!(Latency::from_ns(&mut []), Latency::default());
+    fn percentiles_to_a_tenth_of_a_percent_and_the_exact_maximum() {
+        let l = Latency::of(&stats_of((1..=100).map(|i| i as f64)));
+        assert!(within(l.p50, 50.0) && within(l.p99, 99.0), "{l:?}");
+        assert_eq!(l.max, 100.0);
+        assert!(within(Latency::of(&stats_of([2.5])).p99, 2.5));
+        assert_eq!(Latency::of(&ThreadStats::default()), Latency::default());
+    }
+
+    #[test]
+    fn replicas_merge_and_memory_does_not_grow_with_frames() {
+        let (mut a, b) = (
+            stats_of((1..=50).map(|i| i as f64)),
+            stats_of((51..=100).map(|i| i as f64)),
+        );
+        let size = a.latencies.distinct_values();
+        a.merge(b);
+        let l = Latency::of(&a);
+        assert!(within(l.p50, 50.0) && within(l.p99, 99.0) && l.max == 100.0, "{l:?}");
+        // A million more frames: the same histogram, no per-frame storage.
+        let counts = a.latencies.distinct_values();
+        for i in 0..1_000_000u64 {
+            a.record(Duration::from_nanos(1_000_000 + i % 5_000_000));
+        }
+        assert_eq!(
+            a.latencies.distinct_values(),
+            counts,
+            "the histogram's buckets are fixed"
+        );
+        assert_eq!(size, counts);
+        assert_eq!(a.latencies.len(), 1_000_100);
     }
 }
