@@ -115,10 +115,18 @@ fn main() {
                         });
                     std::hint::black_box((idx, d2));
                 });
+                // Like for like with the octree: unsorted results, into a buffer each thread reuses.
                 let kd_radius = median_ms(|| {
                     let total: usize = (0..n)
                         .into_par_iter()
-                        .map(|i| kd.query(&pts[i]).within::<SquaredEuclidean<f32>>(0.25).execute().len())
+                        .map_init(Vec::new, |out: &mut Vec<u32>, i| {
+                            out.clear();
+                            kd.query(&pts[i])
+                                .within::<SquaredEuclidean<f32>>(0.25)
+                                .unsorted()
+                                .visit(|r| out.push(r.item));
+                            out.len()
+                        })
                         .sum();
                     std::hint::black_box(total);
                 });
