@@ -2,8 +2,9 @@
 //!
 //! A [`Frame`] holds one LiDAR sweep as columns, what is known about it (weak
 //! labels, optional ground truth), and the annotation slots the stages fill.
-//! Frames are moved between stages, never deep-copied; fan-out to several
-//! sinks shares one frame behind an `Arc`.
+//! Frames are moved between stages; fan-out to several sinks shares one frame
+//! behind an `Arc`. An operator whose input another node also takes gets its
+//! own deep copy (it annotates in place).
 
 mod classes;
 mod recorded;

@@ -1,5 +1,6 @@
 //! The dataflow runtime: one thread per node, bounded crossbeam channels
-//! between them, in-order replicas, fan-out without copies, clean stops.
+//! between them, in-order replicas, fan-out (shared by sinks; an operator
+//! sharing its input gets its own copy), clean stops.
 //!
 //! A [`Pipeline`] is a graph of sources, operators and sinks. [`Pipeline::run`]
 //! gives each node (each replica) its own thread, moves frames along bounded
