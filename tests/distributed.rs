@@ -19,6 +19,13 @@ use lidarflow::RunOptions;
 use zenoh::Wait;
 
 const FRAMES: usize = 16;
+
+/// One job at a time: each is four processes, and two cores run one well.
+static ONE_JOB: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_job() -> std::sync::MutexGuard<'static, ()> {
+    ONE_JOB.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
 /// The drive every run processes: small clouds keep four processes on two cores quick.
 const DRIVE: [&str; 3] = ["source.frames=16", "source.sensor=vlp32", "source.seed=3"];
 
@@ -200,9 +207,19 @@ impl Job {
         notice.split_whitespace().nth(1).unwrap().to_string()
     }
 
+    /// Wait for process `name` to end well; on a failure or a timeout, show every log line.
     fn wait(&mut self, name: &str) {
         let deadline = self.deadline;
-        wait(self.procs.get(name), name, deadline);
+        let child = self.procs.get(name);
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| wait(child, name, deadline)));
+        if let Err(panic) = outcome {
+            let what = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            panic!("{what}\n{}", self.log_text());
+        }
     }
 
     /// Every log line so far, `name: line`.
@@ -237,6 +254,7 @@ fn assert_same_as_single_process(got: &[(String, u64, Vec<u8>)], dir: &Path) {
 
 #[test]
 fn a_worker_killed_mid_run_loses_no_frame() {
+    let _one = one_job();
     let dir = tempfile::tempdir().unwrap();
     let output = dir.path().join("distributed.mcap");
     let mut job = Job::start("kill");
@@ -284,6 +302,7 @@ fn a_worker_killed_mid_run_loses_no_frame() {
 
 #[test]
 fn a_collector_stopped_mid_run_and_started_again_resumes_where_it_stopped() {
+    let _one = one_job();
     let dir = tempfile::tempdir().unwrap();
     let (first, second) = (dir.path().join("first.mcap"), dir.path().join("second.mcap"));
     let mut job = Job::start("restart");
@@ -319,6 +338,7 @@ fn a_collector_stopped_mid_run_and_started_again_resumes_where_it_stopped() {
 
 #[test]
 fn results_that_do_not_decode_are_dropped_and_the_job_completes() {
+    let _one = one_job();
     use prost::Message as _;
     let dir = tempfile::tempdir().unwrap();
     let output = dir.path().join("distributed.mcap");
