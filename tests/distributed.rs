@@ -390,3 +390,25 @@ fn results_that_do_not_decode_are_dropped_and_the_job_completes() {
     );
     assert_same_as_single_process(&messages(&output), dir.path());
 }
+
+#[test]
+fn a_worker_started_before_the_collector_takes_work_only_once_it_reaches_it() {
+    let _one = one_job();
+    let dir = tempfile::tempdir().unwrap();
+    let output = dir.path().join("distributed.mcap");
+    let mut job = Job::start("early-worker");
+    // The worker's connect to the collector's port fails: nothing listens there yet.
+    job.worker("worker");
+    std::thread::sleep(Duration::from_millis(1500));
+    job.collector("collector", &output);
+    job.wait("collector");
+    job.wait("source");
+    job.wait("worker");
+    let log_text = job.log_text();
+    assert!(log_text.contains("joined"), "the collector saw the worker:\n{log_text}");
+    assert!(
+        !log_text.contains("asking for it again"),
+        "no result went where no collector was listening:\n{log_text}"
+    );
+    assert_same_as_single_process(&messages(&output), dir.path());
+}

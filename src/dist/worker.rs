@@ -24,6 +24,7 @@ pub struct WorkSource {
     keys: Keys,
     id: String,
     served: bool,
+    collector_seen: bool,
     frames: u64,
 }
 
@@ -43,8 +44,21 @@ impl WorkSource {
             keys,
             id,
             served: false,
+            collector_seen: false,
             frames: 0,
         })
+    }
+
+    /// Whether this worker's own session sees the collector's token: a worker
+    /// that cannot reach the collector must not take work, for its results
+    /// would go nowhere and the collector could not watch it die.
+    fn sees_collector(&self) -> bool {
+        self.session
+            .liveliness()
+            .get(self.keys.collector())
+            .timeout(Duration::from_millis(500))
+            .wait()
+            .is_ok_and(|replies| replies.recv().is_ok_and(|r| r.result().is_ok()))
     }
 
     /// This worker's id (its Zenoh session id, the last part of its token key).
@@ -101,6 +115,23 @@ impl Source for WorkSource {
         loop {
             if stop.is_stopped() {
                 return Ok(None);
+            }
+            if !self.collector_seen {
+                self.collector_seen = self.sees_collector();
+                if !self.collector_seen {
+                    let since = *waiting_since.get_or_insert_with(Instant::now);
+                    if since.elapsed() >= Duration::from_secs(5) {
+                        tracing::info!(
+                            "worker {}: waiting to reach the collector ('{}')",
+                            self.id,
+                            self.keys.collector()
+                        );
+                        waiting_since = Some(Instant::now());
+                    }
+                    std::thread::sleep(Duration::from_millis(100));
+                    continue;
+                }
+                waiting_since = None;
             }
             match self.ask()? {
                 Answer::Frame(frame) => {
