@@ -514,6 +514,11 @@ impl McapReader {
         Ok(current)
     }
 
+    /// How many times the log was started again (`looping`), 0 on the first pass.
+    pub fn pass(&self) -> u32 {
+        self.pass
+    }
+
     /// How many frames the log holds, when its summary tells and the whole log is read once.
     pub fn len_hint(&self) -> Option<u64> {
         self.total

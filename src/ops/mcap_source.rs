@@ -41,7 +41,8 @@ pub(super) const SPEC: OpSpec = OpSpec {
 pub struct McapSource {
     reader: McapReader,
     pace: Pace,
-    last_log_time: Option<u64>,
+    /// The reader's pass the pace's origin belongs to.
+    pass: u32,
 }
 
 impl McapSource {
@@ -50,7 +51,7 @@ impl McapSource {
         Self {
             reader,
             pace: Pace::new(rate),
-            last_log_time: None,
+            pass: 0,
         }
     }
 }
@@ -59,11 +60,11 @@ impl Source for McapSource {
     fn next(&mut self, stop: &StopHandle) -> Result<Option<Frame>> {
         let frame = self.reader.next_frame()?;
         if let Some(frame) = &frame {
-            // A looping log starts over: its time goes back, and so does the pace's origin.
-            if self.last_log_time.is_some_and(|t| frame.log_time_ns < t) {
+            // A looping log starts over, and so does the pace's origin.
+            if self.reader.pass() != self.pass {
+                self.pass = self.reader.pass();
                 self.pace.restart();
             }
-            self.last_log_time = Some(frame.log_time_ns);
             self.pace.wait(frame.log_time_ns as f64 / 1e9, stop);
         }
         Ok(frame)
