@@ -15,7 +15,7 @@ use lidarflow::cluster::ExpandConfig;
 use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne, without_no_returns};
 use lidarflow::frame::{ClassTable, Frame};
 use lidarflow::merge::MergeConfig;
-use lidarflow::rng::{mix, Rng};
+use lidarflow::rng::{id_colour, Rng};
 use lidarflow::weak_labels::sample_weak_labels;
 
 fn main() {
@@ -56,14 +56,7 @@ fn main() {
         .and_then(|p| p.file_name())
         .map_or(String::new(), |p| format!("{}_", p.to_string_lossy()));
     std::fs::create_dir_all("docs/img").unwrap();
-    let colour = |i: usize| {
-        let h = mix(segment[i] as u64 + 1);
-        [
-            64 + (h & 0xbf) as u8,
-            64 + (h >> 8 & 0xbf) as u8,
-            64 + (h >> 16 & 0xbf) as u8,
-        ]
-    };
+    let colour = |i: usize| id_colour(segment[i]);
     let out = format!("docs/img/segments_{parent}{name}.png");
     common::bird_eye_png(&frame.points, 50.0, colour, Path::new(&out));
 }

@@ -12,6 +12,17 @@ pub fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// A stable, well-spread colour for an id that has no class colour (clusters,
+/// segments, instances): the same id gets the same colour in every view.
+pub fn id_colour(id: u32) -> [u8; 3] {
+    let h = mix(id as u64 + 1);
+    [
+        64 + (h & 0xbf) as u8,
+        64 + (h >> 8 & 0xbf) as u8,
+        64 + (h >> 16 & 0xbf) as u8,
+    ]
+}
+
 /// A uniform value in [0, 1) from a hash.
 pub fn unit(hash: u64) -> f32 {
     (hash >> 40) as f32 / (1u64 << 24) as f32

@@ -93,6 +93,21 @@ fn write_log_at(path: &Path, messages: &[(&str, &str, u64, Vec<u8>)]) {
     w.finish().unwrap();
 }
 
+/// `input` through mcap-source (`on_error = "skip"`) into an mcap-sink writing `output`.
+fn replay_skipping(input: &Path, output: &Path) -> lidarflow::RunReport {
+    let text = format!(
+        "[[node]]\nid = \"source\"\nop = \"mcap-source\"\npath = \"{}\"\non_error = \"skip\"\n\n[[node]]\nid = \"sink\"\nop = \"mcap-sink\"\ninputs = [\"source\"]\npath = \"{}\"\n",
+        input.display(),
+        output.display()
+    );
+    PipelineFile::parse(&text, "skip.toml")
+        .unwrap()
+        .build(&BuildContext::default())
+        .unwrap()
+        .run(&Default::default())
+        .unwrap()
+}
+
 fn first_error(path: &Path, options: ReadOptions) -> String {
     let mut source = McapReader::open(path, options).unwrap();
     loop {
@@ -168,17 +183,7 @@ fn on_error_skip_skips_only_the_bad_message() {
             ("/points", ros::POINTCLOUD2_ROS2, good),
         ],
     );
-    let text = format!(
-        "[[node]]\nid = \"source\"\nop = \"mcap-source\"\npath = \"{}\"\non_error = \"skip\"\n\n[[node]]\nid = \"sink\"\nop = \"mcap-sink\"\ninputs = [\"source\"]\npath = \"{}\"\n",
-        input.display(),
-        dir.path().join("out.mcap").display()
-    );
-    let report = PipelineFile::parse(&text, "skip.toml")
-        .unwrap()
-        .build(&BuildContext::default())
-        .unwrap()
-        .run(&Default::default())
-        .unwrap();
+    let report = replay_skipping(&input, &dir.path().join("out.mcap"));
     assert!(report.error.is_none(), "{:?}", report.error);
     assert_eq!(report.node("source").unwrap().failed, 1);
     assert_eq!(report.node("sink").unwrap().frames_in, 2);
@@ -250,17 +255,7 @@ fn frames_that_fail_still_pass_their_input_messages_through() {
         ("/points", pc, 700, good),
     ];
     write_log_at(&input, &messages);
-    let text = format!(
-        "[[node]]\nid = \"source\"\nop = \"mcap-source\"\npath = \"{}\"\non_error = \"skip\"\n\n[[node]]\nid = \"sink\"\nop = \"mcap-sink\"\ninputs = [\"source\"]\npath = \"{}\"\n",
-        input.display(),
-        out.display()
-    );
-    let report = PipelineFile::parse(&text, "skip.toml")
-        .unwrap()
-        .build(&BuildContext::default())
-        .unwrap()
-        .run(&Default::default())
-        .unwrap();
+    let report = replay_skipping(&input, &out);
     assert!(report.error.is_none(), "{:?}", report.error);
     assert_eq!(report.node("source").unwrap().failed, 2);
     assert_eq!(report.node("sink").unwrap().frames_in, 2, "the frames at 100 and 700");

@@ -155,7 +155,7 @@ pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
     let classes = ClassTable::default();
     let mut q = Quality::default();
     let mut times = Vec::new();
-    let (mut points, mut truth_points) = (0usize, 0usize);
+    let mut truth_points = 0usize;
     let (mut cp, mut ip, mut cb, mut pb, mut ca, mut pa) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for f in frames {
         let mut f = f.clone();
@@ -165,7 +165,6 @@ pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
         times.push(t.elapsed().as_secs_f64() * 1e3);
         let a = &f.annotations;
         let n = f.len();
-        points += n;
         q.clusters += a.clusters.len() as f64 / frames.len() as f64;
         q.segments += a.segments.len() as f64 / frames.len() as f64;
         q.segment_size += n as f64 / a.segments.len().max(1) as f64 / frames.len() as f64;
@@ -185,7 +184,6 @@ pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
         ca += c * n as f64;
         pa += p * n as f64;
     }
-    let _ = points;
     let t = truth_points.max(1) as f64;
     Ok(Quality {
         class_purity: cp / t,

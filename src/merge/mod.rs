@@ -111,22 +111,11 @@ fn cluster_colours(points: &PointCloud, cluster: &[u32], clusters: usize) -> Vec
         .collect()
 }
 
-/// What the merge stage computed for a frame.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Merge {
-    /// The cluster graph it merged over.
-    pub graph: ClusterGraph,
-    /// The segments of the clusters.
-    pub segmentation: Segmentation,
-    /// Segment id per point, from 1.
-    pub segment: Vec<u32>,
-}
-
 /// Merge the clusters of a frame: see the module docs. Fills
 /// `annotations.segment`, `segments`, `pseudo_labels` (the segment's weak label,
 /// 0 where none), `semantic` while it still holds the expansion's pseudo labels,
 /// and `instance` (segments of thing classes, ids unique in the frame, 0 elsewhere).
-pub fn annotate(frame: &mut Frame, config: &MergeConfig, classes: &ClassTable) -> Result<Merge> {
+pub fn annotate(frame: &mut Frame, config: &MergeConfig, classes: &ClassTable) -> Result<()> {
     let a = &frame.annotations;
     let (Some(knn), Some(normals), Some(cluster)) = (&a.knn, &a.normals, &a.cluster) else {
         return Err(Error::msg(
@@ -171,12 +160,8 @@ pub fn annotate(frame: &mut Frame, config: &MergeConfig, classes: &ClassTable) -
         a.semantic = Some(pseudo.clone());
     }
     a.pseudo_labels = Some(pseudo);
-    a.segment = Some(segment.clone());
+    a.segment = Some(segment);
     a.segments = segments;
     a.instance = Some(instance);
-    Ok(Merge {
-        graph,
-        segmentation,
-        segment,
-    })
+    Ok(())
 }

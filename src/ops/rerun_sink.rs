@@ -63,14 +63,10 @@ fn rerun_err(what: &str, e: impl std::fmt::Display) -> Error {
     Error::msg(format!("rerun: {what}: {e}"))
 }
 
-/// A stable colour for an id (clusters and instances have no class colour).
+/// [`crate::rng::id_colour`] as Rerun takes it.
 fn id_colour(id: u32) -> Rgba32 {
-    let h = crate::rng::mix(id as u64 + 1);
-    Rgba32::from_rgb(
-        64 + (h & 0xbf) as u8,
-        64 + (h >> 8 & 0xbf) as u8,
-        64 + (h >> 16 & 0xbf) as u8,
-    )
+    let [r, g, b] = crate::rng::id_colour(id);
+    Rgba32::from_rgb(r, g, b)
 }
 
 fn log_boxes(rec: &RecordingStream, path: &str, boxes: &[Box3], classes: &ClassTable) -> Result<()> {
