@@ -10,7 +10,7 @@
 //! 2. the library, plain data in and out, knowing nothing of pipelines:
 //!    [`geometry`] (octree, k-NN graph, normals, curvature), [`cluster`]
 //!    (region expansion, pseudo labels, cluster statistics), [`merge`] (clusters
-//!    into segments), [`eval`]
+//!    into segments), [`learn`] (the network: training and inference), [`eval`]
 //!    (purity, pseudo-label quality, confusion, IoU), [`sim`] (the simulated
 //!    drive), [`weak_labels`] and [`rng`], the formats in [`io`] (MCAP and the
 //!    messages in it), the data-set converters in [`convert`], and [`dist`]
@@ -31,6 +31,7 @@ pub mod eval;
 pub mod frame;
 pub mod geometry;
 pub mod io;
+pub mod learn;
 pub mod merge;
 pub mod ops;
 pub mod pipeline;

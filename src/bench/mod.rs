@@ -7,6 +7,7 @@ pub mod expand;
 pub mod mcap;
 pub mod merge;
 pub mod runtime;
+pub mod segment;
 pub mod sim;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;

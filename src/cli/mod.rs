@@ -1,4 +1,6 @@
-//! The `lidarflow` command line: run pipelines, list operators, benchmark.
+//! The `lidarflow` command line: run pipelines, list operators, train, benchmark.
+
+mod train;
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -98,6 +100,11 @@ enum Command {
         #[arg(long, default_value = "hdl64", value_parser = ["hdl64", "vlp32", "os128"])]
         sensor: String,
     },
+    /// Train the segmentation network on drive logs with weak labels (or, with
+    /// --full, on their per-point truth): writes MODEL/model.bpk (weights),
+    /// MODEL/model.json (shape, classes, settings, data) and MODEL/losses.csv
+    /// (every loss per step).
+    Train(train::TrainArgs),
     /// Convert a dataset into a drive log (MCAP).
     Convert {
         #[command(subcommand)]
@@ -185,6 +192,27 @@ enum BenchCommand {
         /// KITTI velodyne .bin sweeps.
         #[arg(long, value_name = "FILE")]
         kitti: Vec<PathBuf>,
+    },
+    /// Segmentation network: inference ms per frame on the Flex and NdArray
+    /// backends (image, network, labels to points) and training steps per second.
+    Segment {
+        /// A KITTI velodyne .bin sweep (default: a simulated HDL-64 frame).
+        kitti: Option<PathBuf>,
+        /// A model directory (default: fresh weights of the shipped shape).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Inference runs per backend (median reported).
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Training steps timed on Flex (a third of them on NdArray).
+        #[arg(long, default_value_t = 6)]
+        steps: usize,
+        /// Drive logs on which to measure pseudo labels with and without M_seg (needs --model).
+        #[arg(long, value_name = "LOG")]
+        pseudo: Vec<PathBuf>,
+        /// Every n-th frame of the --pseudo logs.
+        #[arg(long, default_value_t = 4)]
+        stride: usize,
     },
     /// Simulator frames/s on 1 and 2 threads; the grid against testing every primitive.
     Sim {
@@ -301,6 +329,10 @@ fn execute(command: Command) -> Result<ExitCode> {
             );
             finish_run(pipeline, None, true)
         }
+        Command::Train(args) => {
+            train::run(&args)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Convert {
             what:
                 ConvertCommand::Kitti {
@@ -385,6 +417,27 @@ fn execute(command: Command) -> Result<ExitCode> {
                     kitti,
                 };
                 print!("{}", bench::merge::run(&b)?);
+                Ok(ExitCode::SUCCESS)
+            }
+            BenchCommand::Segment {
+                kitti,
+                model,
+                runs,
+                steps,
+                pseudo,
+                stride,
+            } => {
+                print!(
+                    "{}",
+                    bench::segment::run(&bench::segment::SegmentBench {
+                        kitti,
+                        model,
+                        runs: runs.max(1),
+                        steps,
+                        pseudo,
+                        stride,
+                    })?
+                );
                 Ok(ExitCode::SUCCESS)
             }
             BenchCommand::Sim { frames } => {

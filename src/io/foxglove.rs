@@ -274,7 +274,7 @@ pub fn packed_view(cloud: &PointCloud) -> Result<Packed<'_>> {
     if stride == 0 && !cloud.data.is_empty() {
         return Err(Error::Decode("point_stride is 0".into()));
     }
-    if stride > 0 && cloud.data.len() % stride != 0 {
+    if stride > 0 && !cloud.data.len().is_multiple_of(stride) {
         return Err(Error::Decode(format!(
             "data is {} bytes, not a multiple of point_stride {stride}",
             cloud.data.len()

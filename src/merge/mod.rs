@@ -111,33 +111,70 @@ fn cluster_colours(points: &PointCloud, cluster: &[u32], clusters: usize) -> Vec
         .collect()
 }
 
+/// What the growing reads of a frame that has been through `geometry` and
+/// `expand`: the cluster graph, statistics and colours. Kept by the trainer,
+/// which grows the same clusters again as its cluster network improves.
+#[derive(Debug, Clone)]
+pub struct MergeInputs {
+    /// The cluster adjacency.
+    pub graph: ClusterGraph,
+    /// Statistics of each cluster (`stats[id - 1]`), weak label included.
+    pub stats: Vec<crate::frame::ClusterStats>,
+    /// Mean colour of each cluster.
+    pub extras: Vec<ClusterExtras>,
+}
+
+impl MergeInputs {
+    /// Read the graph, statistics and colours off `frame`.
+    pub fn of_frame(frame: &Frame, config: &MergeConfig) -> Result<Self> {
+        let a = &frame.annotations;
+        let (Some(knn), Some(normals), Some(cluster)) = (&a.knn, &a.normals, &a.cluster) else {
+            return Err(Error::msg(
+                "merging needs the neighbour graph, normals and clusters: put `geometry` and `expand` nodes before `merge`",
+            ));
+        };
+        let clusters = a.clusters.len();
+        if cluster.iter().any(|&c| c == 0 || c as usize > clusters) {
+            return Err(Error::msg(format!(
+                "merging: cluster ids must lie in 1..={clusters} (the expansion's statistics)"
+            )));
+        }
+        Ok(Self {
+            graph: cluster_graph(knn, config.k, cluster, clusters, normals, &frame.points),
+            stats: a.clusters.clone(),
+            extras: cluster_colours(&frame.points, cluster, clusters),
+        })
+    }
+
+    /// Grow segments; `classes[id - 1]` are the cluster class distributions M_seg reads, if any.
+    pub fn grow(&self, config: &MergeConfig, classes: Option<&[Vec<f32>]>) -> Segmentation {
+        grow(
+            &self.graph,
+            &self.stats,
+            &self.extras,
+            classes,
+            &config.similarity,
+            config.thresholds,
+        )
+    }
+}
+
 /// Merge the clusters of a frame: see the module docs. Fills
 /// `annotations.segment`, `segments`, `pseudo_labels` (the segment's weak label,
 /// 0 where none), `semantic` while it still holds the expansion's pseudo labels,
 /// and `instance` (segments of thing classes, ids unique in the frame, 0 elsewhere).
 pub fn annotate(frame: &mut Frame, config: &MergeConfig, classes: &ClassTable) -> Result<()> {
+    let segmentation = MergeInputs::of_frame(frame, config)?.grow(config, None);
+    apply(frame, &segmentation, classes);
+    Ok(())
+}
+
+/// Write a segmentation of the frame's clusters into the frame (as [`annotate`]).
+pub fn apply(frame: &mut Frame, segmentation: &Segmentation, classes: &ClassTable) {
     let a = &frame.annotations;
-    let (Some(knn), Some(normals), Some(cluster)) = (&a.knn, &a.normals, &a.cluster) else {
-        return Err(Error::msg(
-            "merging needs the neighbour graph, normals and clusters: put `geometry` and `expand` nodes before `merge`",
-        ));
+    let (Some(normals), Some(cluster)) = (&a.normals, &a.cluster) else {
+        return;
     };
-    let clusters = a.clusters.len();
-    if cluster.iter().any(|&c| c == 0 || c as usize > clusters) {
-        return Err(Error::msg(format!(
-            "merging: cluster ids must lie in 1..={clusters} (the expansion's statistics)"
-        )));
-    }
-    let graph = cluster_graph(knn, config.k, cluster, clusters, normals, &frame.points);
-    let extras = cluster_colours(&frame.points, cluster, clusters);
-    let segmentation = grow(
-        &graph,
-        &a.clusters,
-        &extras,
-        None,
-        &config.similarity,
-        config.thresholds,
-    );
     let segment: Vec<u32> = cluster
         .iter()
         .map(|&c| segmentation.of_cluster[c as usize - 1])
@@ -163,5 +200,4 @@ pub fn annotate(frame: &mut Frame, config: &MergeConfig, classes: &ClassTable) -
     a.segment = Some(segment);
     a.segments = segments;
     a.instance = Some(instance);
-    Ok(())
 }

@@ -23,6 +23,7 @@ pub use null_sink::NullSink;
 pub use pace::Pace;
 #[cfg(feature = "rerun")]
 pub use rerun_sink::{RerunSink, RerunTarget};
+pub use segment::SegmentStage;
 pub use sim_source::SimSource;
 pub use spec::{BuildContext, BuildFn, OpSpec, ParamDefault, ParamKind, ParamSpec, Params, Value};
 #[cfg(feature = "zenoh")]
@@ -65,6 +66,7 @@ operators! {
     geometry,
     expand,
     merge,
+    segment,
     bench_source,
     identity,
     null_sink,

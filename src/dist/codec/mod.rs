@@ -64,7 +64,7 @@ fn flat_bytes<const N: usize>(values: &[[f32; N]]) -> Vec<u8> {
 /// Decode a column of `expected` values (any count when `None`), naming the field on error.
 fn column<T: LeValue>(field: &str, bytes: &[u8], expected: Option<usize>) -> Result<Vec<T>> {
     let size = std::mem::size_of::<T>();
-    if bytes.len() % size != 0 || expected.is_some_and(|n| bytes.len() != n * size) {
+    if !bytes.len().is_multiple_of(size) || expected.is_some_and(|n| bytes.len() != n * size) {
         return Err(Error::Decode(format!(
             "edge frame: field '{field}' holds {} bytes, expected {} values of {} bytes",
             bytes.len(),

@@ -1,0 +1,58 @@
+//! Bird's-eye pictures of what a trained model labels on a real KITTI sweep,
+//! each point in its class's SemanticKITTI colour, beside the truth when a
+//! SemanticKITTI `.label` is given. Writes `docs/img/semantic_NAME.png` (and
+//! `semantic_NAME_truth.png`) and prints the share of points per class.
+//!
+//! `cargo run --release --example semantic_bev -- models/sim-range-20 ../shared/data/kitti/000000.bin`
+
+mod common;
+
+use std::path::Path;
+
+use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne, without_no_returns};
+use lidarflow::frame::{ClassTable, Frame};
+use lidarflow::learn::{cpu_device, SegmentModel};
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (Some(model_dir), Some(bin)) = (args.first(), args.get(1)) else {
+        eprintln!("usage: semantic_bev MODEL_DIR SWEEP.bin [LABELS.label]");
+        std::process::exit(2);
+    };
+    let classes = ClassTable::default();
+    let device = cpu_device("flex").unwrap();
+    let model = SegmentModel::load(Path::new(model_dir), &device, &classes).unwrap_or_else(|e| panic!("{e}"));
+    let raw = read_velodyne(Path::new(bin)).unwrap_or_else(|e| panic!("{e}"));
+    let (cloud, keep) = without_no_returns(&raw);
+    let mut frame = Frame::new(0, 0, "velo_link", cloud);
+    lidarflow::geometry::annotate(&mut frame, Default::default());
+    let a = &frame.annotations;
+    let prediction = model.predict(&frame.points, a.normals.as_deref(), a.curvature.as_deref());
+    let mut counts = vec![0usize; classes.len()];
+    for &c in &prediction.semantic {
+        counts[c as usize] += 1;
+    }
+    println!("{bin}: {} points", frame.points.len());
+    for (c, n) in counts.iter().enumerate().filter(|(_, &n)| n > 0) {
+        let name = &classes.get(c as u16).unwrap().name;
+        println!("  {name:<14} {:5.1}%", 100.0 * *n as f64 / frame.points.len() as f64);
+    }
+    let stem = Path::new(bin).file_stem().unwrap().to_string_lossy().to_string();
+    std::fs::create_dir_all("docs/img").unwrap();
+    let colour_of = |c: u16| classes.get(c).map_or([0, 0, 0], |k| k.color);
+    let out = format!("docs/img/semantic_kitti_{stem}.png");
+    common::bird_eye_png(
+        &frame.points,
+        50.0,
+        |i| colour_of(prediction.semantic[i]),
+        Path::new(&out),
+    );
+    println!("wrote {out}");
+    if let Some(label) = args.get(2) {
+        let (truth, _) = read_semantic_labels(Path::new(label), raw.len(), &classes).unwrap_or_else(|e| panic!("{e}"));
+        let truth: Vec<u16> = keep.iter().map(|&i| truth[i]).collect();
+        let out = format!("docs/img/semantic_kitti_{stem}_truth.png");
+        common::bird_eye_png(&frame.points, 50.0, |i| colour_of(truth[i]), Path::new(&out));
+        println!("wrote {out}");
+    }
+}

@@ -1,0 +1,204 @@
+//! `lidarflow bench segment`: inference ms per frame of the `range` backbone on
+//! each CPU backend (image, network, labels back to points, total), and
+//! training steps per second, on a real KITTI sweep (or a simulated frame).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use super::median;
+use lidarflow::convert::kitti::{read_velodyne, without_no_returns};
+use lidarflow::error::Result;
+use lidarflow::eval::pseudo_label_quality;
+use lidarflow::frame::{ClassTable, Frame};
+use lidarflow::geometry::GeometryConfig;
+use lidarflow::learn::cpu_device;
+use lidarflow::learn::dataset::{load, DataSpec, FrontEnd, TrainingFrame};
+use lidarflow::learn::model::{ModelCard, SegmentModel, FORMAT};
+use lidarflow::learn::range_image::{RangeView, Vote};
+use lidarflow::learn::range_net::RangeNetConfig;
+use lidarflow::learn::train::{cluster_distributions, TrainConfig, Trainer};
+use lidarflow::sim::{SimConfig, Simulator};
+use lidarflow::weak_labels::LabelCount;
+
+/// What `lidarflow bench segment` measures.
+#[derive(Debug, Clone)]
+pub struct SegmentBench {
+    /// A KITTI velodyne sweep (default: a simulated HDL-64 frame).
+    pub kitti: Option<PathBuf>,
+    /// A model directory (default: fresh weights of the shipped shape; speed does not depend on them).
+    pub model: Option<PathBuf>,
+    /// Inference repetitions per backend (median reported).
+    pub runs: usize,
+    /// Training steps timed on Flex (NdArray gets a third of them, at least one).
+    pub steps: usize,
+    /// Drive logs on which to measure the pseudo labels before and after the
+    /// merge reads the model's cluster distributions (M_seg).
+    pub pseudo: Vec<PathBuf>,
+    /// Every n-th frame of those logs.
+    pub stride: usize,
+}
+
+/// Run the benchmark; returns the report.
+pub fn run(b: &SegmentBench) -> Result<String> {
+    let classes = ClassTable::default();
+    let mut frame = match &b.kitti {
+        Some(path) => {
+            let (points, _) = without_no_returns(&read_velodyne(path)?);
+            Frame::new(0, 0, "velo_link", points)
+        }
+        None => {
+            let config = SimConfig {
+                labels: LabelCount::Count(20),
+                ..Default::default()
+            };
+            Simulator::new(config, &classes).frame(0)
+        }
+    };
+    let source = b
+        .kitti
+        .as_ref()
+        .map_or("a simulated HDL-64 frame".to_string(), |p| p.display().to_string());
+    lidarflow::geometry::annotate(&mut frame, GeometryConfig::default());
+    let a = &frame.annotations;
+    let (normals, curvature) = (
+        a.normals.clone().unwrap_or_default(),
+        a.curvature.clone().unwrap_or_default(),
+    );
+    let mut out = format!(
+        "segment inference, {source} ({} points), {} threads, median of {}\n\
+         | backend | image + features ms | network ms | labels to points ms | total ms |\n|---|---|---|---|---|\n",
+        frame.points.len(),
+        rayon::current_num_threads(),
+        b.runs
+    );
+    for backend in ["flex", "ndarray"] {
+        let device = cpu_device(backend)?;
+        let model = match &b.model {
+            Some(dir) => SegmentModel::load(dir, &device, &classes)?,
+            None => fresh_model(&classes, &device),
+        };
+        let mut times = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
+        for run in 0..=b.runs {
+            let t0 = Instant::now();
+            let image = model.card.view.project(&frame.points);
+            let features = image.features(&frame.points, Some(&normals), Some(&curvature));
+            let t1 = Instant::now();
+            let (class, score) = model.classify_pixels(&image, features);
+            let t2 = Instant::now();
+            let labels = image.labels_to_points(&class, &score, model.card.vote);
+            let t3 = Instant::now();
+            assert_eq!(labels.0.len(), frame.points.len());
+            if run > 0 {
+                // The first run warms the backend's allocator and kernels up.
+                for (k, (from, to)) in [(t0, t1), (t1, t2), (t2, t3), (t0, t3)].into_iter().enumerate() {
+                    times[k].push(to.duration_since(from).as_secs_f64() * 1e3);
+                }
+            }
+        }
+        let [f, n, l, t] = times.map(median);
+        out += &format!("| {backend} | {f:.1} | {n:.1} | {l:.1} | {t:.1} |\n");
+    }
+
+    // Training: steps per second on one simulated frame and its augmented copy.
+    let sim = Simulator::new(
+        SimConfig {
+            labels: LabelCount::Count(20),
+            ..Default::default()
+        },
+        &classes,
+    );
+    let front = FrontEnd::default();
+    let training = TrainingFrame::prepare(sim.frame(0), &front, "sim#0".into())?;
+    out += "\ntraining (one frame + its augmented copy per step, all six losses)\n\
+            | backend | steps | s per step | frames per s |\n|---|---|---|---|\n";
+    for (backend, steps) in [("flex", b.steps.max(1)), ("ndarray", (b.steps / 3).max(1))] {
+        let device = cpu_device(backend)?;
+        let mut trainer = Trainer::new(TrainConfig::default(), &classes, &device);
+        trainer.step(&training, 1e-3); // warm-up
+        let t = Instant::now();
+        for _ in 0..steps {
+            trainer.step(&training, 1e-3);
+        }
+        let per_step = t.elapsed().as_secs_f64() / steps as f64;
+        out += &format!("| {backend} | {steps} | {per_step:.2} | {:.2} |\n", 1.0 / per_step);
+    }
+    if !b.pseudo.is_empty() {
+        out += &pseudo_labels_with_mseg(b, &classes)?;
+    }
+    Ok(out)
+}
+
+/// Pseudo-label coverage and precision of the merge alone and with M_seg from
+/// the model's cluster head, at a few semantic weights, on drive logs.
+fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<String> {
+    let device = cpu_device("flex")?;
+    let dir = b
+        .model
+        .as_ref()
+        .ok_or_else(|| lidarflow::Error::msg("--pseudo needs --model (the cluster head to read)"))?;
+    let model = SegmentModel::load(dir, &device, classes)?;
+    let front = FrontEnd::default();
+    let spec = DataSpec {
+        logs: b.pseudo.clone(),
+        stride: b.stride.max(1),
+        resample: None,
+        seed: 0,
+        full: false,
+    };
+    let mut frames = load(&spec, &front, |_| {})?;
+    let weights = [0.0f32, 0.25, 0.5];
+    let mut sums = vec![(0f64, 0f64); weights.len()];
+    for frame in &mut frames {
+        let truth = frame
+            .truth
+            .clone()
+            .ok_or_else(|| lidarflow::Error::msg(format!("{}: no per-point truth", frame.origin)))?;
+        let distributions = cluster_distributions(&model.net, &device, frame);
+        for (k, &a) in weights.iter().enumerate() {
+            frame.regrow(&front.merge, &distributions, a);
+            let (coverage, precision) = pseudo_label_quality(&frame.pseudo_labels(), &truth);
+            sums[k].0 += coverage;
+            sums[k].1 += precision;
+        }
+    }
+    let n = frames.len().max(1) as f64;
+    let mut out = format!(
+        "\npseudo labels of the merge, {} frames of {} (weak labels of the logs), M_seg from {}\n\
+         | semantic weight a | coverage | precision |\n|---|---|---|\n",
+        frames.len(),
+        b.pseudo
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        dir.display()
+    );
+    for (k, a) in weights.iter().enumerate() {
+        let label = if *a == 0.0 {
+            "0 (geometry only)".to_string()
+        } else {
+            format!("{a}")
+        };
+        out += &format!("| {label} | {:.3} | {:.3} |\n", sums[k].0 / n, sums[k].1 / n);
+    }
+    Ok(out)
+}
+
+/// Untrained weights of the shipped shape (timing does not depend on the values).
+fn fresh_model(classes: &ClassTable, device: &burn::tensor::Device) -> SegmentModel {
+    let net = RangeNetConfig::small(classes.len() - 1);
+    SegmentModel {
+        card: ModelCard {
+            format: FORMAT.into(),
+            backbone: "range".into(),
+            net: net.clone(),
+            view: RangeView::HDL64,
+            vote: Vote::default(),
+            classes: classes.iter().map(|c| c.name.clone()).collect(),
+            training: serde_json::Value::Null,
+            data: Vec::new(),
+        },
+        net: net.init(device),
+        device: device.clone(),
+    }
+}

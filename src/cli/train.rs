@@ -1,0 +1,255 @@
+//! `lidarflow train`: drive logs in, a model directory out (weights, card,
+//! per-step losses as CSV), with a progress bar showing the running loss.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use lidarflow::error::{Error, Result};
+use lidarflow::learn::cpu_device;
+use lidarflow::learn::dataset::{load, log_name, DataSpec, FrontEnd};
+use lidarflow::learn::model::{ModelCard, SegmentModel, FORMAT};
+use lidarflow::learn::range_image::Vote;
+use lidarflow::learn::train::{StepLosses, TrainConfig, TrainObserver, Trainer};
+use lidarflow::ClassTable;
+
+/// What `lidarflow train` was asked.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// Drive logs (MCAP) with weak labels (`lidarflow simulate`, `convert kitti`).
+    #[arg(long, num_args = 1.., required = true)]
+    pub data: Vec<PathBuf>,
+    /// The model directory to write, e.g. models/mine.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Backbone: range (the range-view U-Net).
+    #[arg(long, default_value = "range")]
+    pub backbone: String,
+    /// Train on every truth label: the fully supervised reference.
+    #[arg(long)]
+    pub full: bool,
+    /// Passes over the frames (default: the config's, 12).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// A JSON training config; its fields override the defaults (loss weights, lr, refresh, widths).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Train on every n-th frame of each log.
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
+    /// Sample this many weak labels per frame from the truth instead of the log's.
+    #[arg(long)]
+    pub labels: Option<usize>,
+    /// burn CPU backend.
+    #[arg(long, default_value = "flex", value_parser = ["flex", "ndarray"])]
+    pub backend: String,
+    /// Seed of weights, order and augmentation (default: the config's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Also log every loss per step as Rerun scalars to this .rrd file.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
+}
+
+/// Read a training config: the defaults, overlaid by a JSON file's fields.
+fn read_config(path: Option<&Path>) -> Result<TrainConfig> {
+    let Some(path) = path else {
+        return Ok(TrainConfig::default());
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
+    let mut base = serde_json::to_value(TrainConfig::default()).expect("the config serialises");
+    let overlay: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::msg(format!("{}: not JSON: {e}", path.display())))?;
+    merge_json(&mut base, overlay);
+    serde_json::from_value(base).map_err(|e| Error::msg(format!("{}: not a training config: {e}", path.display())))
+}
+
+/// Overlay `b`'s fields on `a`, object by object.
+fn merge_json(a: &mut serde_json::Value, b: serde_json::Value) {
+    match (a, b) {
+        (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
+            for (k, v) in b {
+                merge_json(a.entry(k).or_insert(serde_json::Value::Null), v);
+            }
+        }
+        (a, b) => *a = b,
+    }
+}
+
+/// Progress bar and loss log.
+struct Report {
+    bar: ProgressBar,
+    csv: std::io::BufWriter<std::fs::File>,
+    running: Option<f32>,
+    #[cfg(feature = "rerun")]
+    rerun: Option<rerun::RecordingStream>,
+}
+
+/// The losses of a step as Rerun scalars under `train/loss/…`, on the `step` timeline.
+#[cfg(feature = "rerun")]
+fn log_scalars(rec: &rerun::RecordingStream, step: usize, lr: f64, l: &StepLosses) {
+    rec.set_time_sequence("step", step as i64);
+    let named = l
+        .terms
+        .named()
+        .into_iter()
+        .chain([("total", l.total), ("lr", lr as f32)]);
+    for (name, value) in named {
+        let _ = rec.log(format!("train/loss/{name}"), &rerun::Scalars::new([value as f64]));
+    }
+}
+
+impl TrainObserver for Report {
+    fn step(&mut self, epoch: usize, step: usize, lr: f64, losses: &StepLosses) {
+        let r = self.running.map_or(losses.total, |r| 0.95 * r + 0.05 * losses.total);
+        self.running = Some(r);
+        let _ = writeln!(self.csv, "{step},{epoch},{lr:e},{}", losses.csv());
+        #[cfg(feature = "rerun")]
+        if let Some(rec) = &self.rerun {
+            log_scalars(rec, step, lr, losses);
+        }
+        self.bar.set_message(format!("epoch {} loss {r:.3}", epoch + 1));
+        self.bar.inc(1);
+        if self.bar.is_hidden() && (step + 1).is_multiple_of(50) {
+            // No terminal (a log file, CI): a line now and then instead of the bar.
+            eprintln!("step {} epoch {} lr {lr:.1e} running loss {r:.3}", step + 1, epoch + 1);
+            let _ = self.csv.flush();
+        }
+    }
+
+    fn refreshed(&mut self, epoch: usize, a: f32, quality: Option<(f64, f64)>) {
+        let measured = quality.map_or(String::new(), |(c, p)| {
+            format!(": coverage {c:.3}, precision {p:.3} against the logs' truth")
+        });
+        let line = format!(
+            "epoch {}: pseudo labels grown again with M_seg (a = {a:.2}){measured}",
+            epoch + 1
+        );
+        if self.bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            self.bar.println(line);
+        }
+    }
+}
+
+/// Run `lidarflow train`.
+pub fn run(args: &TrainArgs) -> Result<()> {
+    if args.backbone != "range" {
+        return Err(Error::msg(format!(
+            "backbone '{}' is not built yet: only 'range' (the FG-Net point backbone is future work)",
+            args.backbone
+        )));
+    }
+    if args.data.is_empty() {
+        return Err(Error::msg("--data: give at least one drive log"));
+    }
+    let mut config = read_config(args.config.as_deref())?;
+    config.full |= args.full;
+    if let Some(e) = args.epochs {
+        config.epochs = e;
+    }
+    if let Some(s) = args.seed {
+        config.seed = s;
+    }
+    let classes = ClassTable::default();
+    let front = FrontEnd::default();
+    let spec = DataSpec {
+        logs: args.data.clone(),
+        stride: args.stride.max(1),
+        resample: args.labels,
+        seed: config.seed,
+        full: config.full,
+    };
+    let started = Instant::now();
+    let loading = ProgressBar::new_spinner().with_message("preparing frames");
+    let frames_seen = std::cell::Cell::new(0usize);
+    let mut frames = load(&spec, &front, |origin| {
+        frames_seen.set(frames_seen.get() + 1);
+        loading.set_message(format!("prepared {} frames ({origin})", frames_seen.get()));
+        loading.tick();
+    })?;
+    loading.finish_and_clear();
+    let prepared = started.elapsed().as_secs_f64();
+    eprintln!("{} frames prepared in {prepared:.0} s", frames.len());
+    if let Some((c, p)) = lidarflow::learn::train::pseudo_quality(&frames) {
+        eprintln!(
+            "pseudo labels of the merge (geometry only): coverage {c:.3}, precision {p:.3} against the logs' truth"
+        );
+    }
+
+    std::fs::create_dir_all(&args.out).map_err(|e| Error::file(&args.out, e))?;
+    let csv_path = args.out.join("losses.csv");
+    let file = std::fs::File::create(&csv_path).map_err(|e| Error::file(&csv_path, e))?;
+    let mut csv = std::io::BufWriter::new(file);
+    writeln!(csv, "step,epoch,lr,{}", StepLosses::CSV_HEADER).map_err(|e| Error::file(&csv_path, e))?;
+    let bar = ProgressBar::new((config.epochs * frames.len()) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps {elapsed_precise} (eta {eta}) {msg}")
+            .expect("a valid template"),
+    );
+    let mut report = Report {
+        bar,
+        csv,
+        running: None,
+        #[cfg(feature = "rerun")]
+        rerun: args
+            .rerun
+            .as_ref()
+            .map(|path| {
+                rerun::RecordingStreamBuilder::new("lidarflow-train")
+                    .save(path)
+                    .map_err(|e| Error::msg(format!("{}: cannot start the Rerun recording: {e}", path.display())))
+            })
+            .transpose()?,
+    };
+    #[cfg(not(feature = "rerun"))]
+    if args.rerun.is_some() {
+        return Err(Error::msg("--rerun needs a build with the `rerun` feature"));
+    }
+    let device = cpu_device(&args.backend)?;
+    let mut trainer = Trainer::new(config.clone(), &classes, &device);
+    let training = Instant::now();
+    trainer.run(&mut frames, &front, &mut report);
+    report.bar.finish();
+    report.csv.flush().map_err(|e| Error::file(&csv_path, e))?;
+    #[cfg(feature = "rerun")]
+    if let Some(rec) = report.rerun.take() {
+        rec.flush_blocking()
+            .map_err(|e| Error::msg(format!("the Rerun recording did not finish: {e}")))?;
+    }
+    let seconds = training.elapsed().as_secs_f64();
+
+    let mut training_record = serde_json::to_value(&config).expect("the config serialises");
+    training_record["steps"] = trainer.steps().into();
+    training_record["frames"] = frames.len().into();
+    training_record["stride"] = spec.stride.into();
+    training_record["resampled_labels"] = serde_json::to_value(spec.resample).expect("serialises");
+    training_record["backend"] = args.backend.clone().into();
+    training_record["seconds"] = seconds.round().into();
+    let model = SegmentModel {
+        card: ModelCard {
+            format: FORMAT.into(),
+            backbone: args.backbone.clone(),
+            net: trainer.net_config(),
+            view: front.view,
+            vote: Vote::default(),
+            classes: classes.iter().map(|c| c.name.clone()).collect(),
+            training: training_record,
+            data: args.data.iter().map(|p| log_name(p)).collect(),
+        },
+        net: trainer.net,
+        device,
+    };
+    model.save(&args.out)?;
+    println!(
+        "wrote {}: {} steps over {} frames in {:.0} s ({:.2} steps/s; frames prepared in {prepared:.0} s)",
+        args.out.display(),
+        model.card.training["steps"],
+        frames.len(),
+        seconds,
+        model.card.training["steps"].as_f64().unwrap_or(0.0) / seconds.max(1e-9)
+    );
+    Ok(())
+}

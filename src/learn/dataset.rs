@@ -1,0 +1,223 @@
+//! Frames made ready for training: the geometric front end and the merge run
+//! once, the range image and its input features built, the targets laid out
+//! per pixel. The merge inputs are kept so that the pseudo labels can be
+//! grown again with the cluster network's class distributions.
+
+use std::path::{Path, PathBuf};
+
+use crate::cluster::ExpandConfig;
+use crate::error::{Error, Result};
+use crate::frame::{Frame, PointCloud, WeakLabel};
+use crate::geometry::GeometryConfig;
+use crate::io::mcap_reader::{McapReader, ReadOptions};
+use crate::merge::{MergeConfig, MergeInputs, Segmentation};
+use crate::rng::Rng;
+use crate::weak_labels::sample_weak_labels;
+
+use super::range_image::{RangeImage, RangeView, NONE};
+
+/// The front end a training frame goes through, as in the pipelines.
+#[derive(Debug, Clone)]
+pub struct FrontEnd {
+    /// Neighbour graph and normals.
+    pub geometry: GeometryConfig,
+    /// Region expansion.
+    pub expand: ExpandConfig,
+    /// Merging.
+    pub merge: MergeConfig,
+    /// The image layout.
+    pub view: RangeView,
+}
+
+impl Default for FrontEnd {
+    /// The outdoor profiles of `pipelines/replay.toml` and an HDL-64 image.
+    fn default() -> Self {
+        Self {
+            geometry: GeometryConfig::default(),
+            expand: ExpandConfig::OUTDOOR,
+            merge: MergeConfig::outdoor(),
+            view: RangeView::HDL64,
+        }
+    }
+}
+
+/// One frame ready for training.
+#[derive(Debug, Clone)]
+pub struct TrainingFrame {
+    /// Where it came from (`file#index`), for messages.
+    pub origin: String,
+    /// The working cloud.
+    pub points: PointCloud,
+    /// Unit normals per point.
+    pub normals: Vec<[f32; 3]>,
+    /// Curvature per point.
+    pub curvature: Vec<f32>,
+    /// The range image of the cloud.
+    pub image: RangeImage,
+    /// Input features `[INPUT_CHANNELS, rows, cols]`.
+    pub features: Vec<f32>,
+    /// The clicks.
+    pub weak: Vec<WeakLabel>,
+    /// Per-point truth, when the log has it (`--full` trains on it; evaluation reads it).
+    pub truth: Option<Vec<u16>>,
+    /// Expansion cluster of each point (1-based).
+    pub cluster: Vec<u32>,
+    /// What the merge grows from.
+    pub merge: MergeInputs,
+    /// The current segmentation of the clusters.
+    pub segmentation: Segmentation,
+}
+
+impl TrainingFrame {
+    /// Run the front end on `frame` (which must carry weak labels unless `full`).
+    pub fn prepare(mut frame: Frame, front: &FrontEnd, origin: String) -> Result<Self> {
+        crate::geometry::annotate(&mut frame, front.geometry);
+        crate::cluster::annotate(&mut frame, front.expand).map_err(|e| Error::msg(format!("{origin}: {e}")))?;
+        let merge = MergeInputs::of_frame(&frame, &front.merge).map_err(|e| Error::msg(format!("{origin}: {e}")))?;
+        let segmentation = merge.grow(&front.merge, None);
+        let image = front.view.project(&frame.points);
+        let a = frame.annotations;
+        let normals = a.normals.unwrap_or_default();
+        let curvature = a.curvature.unwrap_or_default();
+        let features = image.features(&frame.points, Some(&normals), Some(&curvature));
+        Ok(Self {
+            origin,
+            truth: frame.truth.and_then(|t| t.semantic),
+            points: frame.points,
+            normals,
+            curvature,
+            image,
+            features,
+            weak: frame.weak_labels,
+            cluster: a.cluster.unwrap_or_default(),
+            merge,
+            segmentation,
+        })
+    }
+
+    /// The pseudo label of each point: its segment's weak label, 0 where none.
+    pub fn pseudo_labels(&self) -> Vec<u16> {
+        self.cluster
+            .iter()
+            .map(|&c| {
+                let s = self.segmentation.of_cluster[c as usize - 1];
+                self.segmentation.labels[s as usize - 1]
+            })
+            .collect()
+    }
+
+    /// Segment of each point (1-based).
+    pub fn segments(&self) -> Vec<u32> {
+        self.cluster
+            .iter()
+            .map(|&c| self.segmentation.of_cluster[c as usize - 1])
+            .collect()
+    }
+
+    /// Grow the segments again, M_seg reading `classes` with weight `a`.
+    pub fn regrow(&mut self, merge: &MergeConfig, classes: &[Vec<f32>], a: f32) {
+        let mut config = merge.clone();
+        config.similarity.semantic_weight = a;
+        self.segmentation = self.merge.grow(&config, Some(classes));
+    }
+
+    /// Pixels holding a weak label, with its class: `(pixel, class id)`.
+    pub fn weak_pixels(&self) -> Vec<(usize, u16)> {
+        self.weak
+            .iter()
+            .filter_map(|w| {
+                let p = *self.image.pixel_of_point.get(w.point as usize)?;
+                (p != NONE).then_some((p as usize, w.class))
+            })
+            .collect()
+    }
+}
+
+/// Which frames of which logs to train on.
+#[derive(Debug, Clone)]
+pub struct DataSpec {
+    /// Drive logs (MCAP) with weak labels, and per-point truth for `full`.
+    pub logs: Vec<PathBuf>,
+    /// Every `stride`-th frame of each log.
+    pub stride: usize,
+    /// Resample this many weak labels per frame from the truth (seeded), instead of the log's.
+    pub resample: Option<usize>,
+    /// Seed of the resampling.
+    pub seed: u64,
+    /// The frames will train on full truth: require it, not weak labels.
+    pub full: bool,
+}
+
+/// Read and prepare the frames of `spec`; `progress` hears of each frame prepared.
+pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -> Result<Vec<TrainingFrame>> {
+    let mut out = Vec::new();
+    for log in &spec.logs {
+        let mut reader = McapReader::open(log, ReadOptions::default())?;
+        let mut index = 0usize;
+        let before = out.len();
+        while let Some(frame) = reader.next_frame()? {
+            index += 1;
+            if !(index - 1).is_multiple_of(spec.stride.max(1)) {
+                continue;
+            }
+            let origin = format!("{}#{}", log.display(), index - 1);
+            out.push(TrainingFrame::prepare(
+                with_labels(frame, spec, &origin)?,
+                front,
+                origin.clone(),
+            )?);
+            progress(&origin);
+        }
+        if out.len() == before {
+            return Err(Error::msg(format!(
+                "{}: no point-cloud frame to train on",
+                log.display()
+            )));
+        }
+    }
+    Ok(out)
+}
+
+/// Check and, if asked, resample the weak labels of a frame.
+fn with_labels(mut frame: Frame, spec: &DataSpec, origin: &str) -> Result<Frame> {
+    let truth = frame.truth.as_ref().and_then(|t| t.semantic.as_ref());
+    if spec.full && truth.is_none() {
+        return Err(Error::msg(format!(
+            "{origin}: --full trains on per-point truth and this frame has none (a `…/truth/labels` topic)"
+        )));
+    }
+    if let Some(count) = spec.resample {
+        let Some(truth) = truth else {
+            return Err(Error::msg(format!(
+                "{origin}: --labels resamples weak labels from per-point truth and this frame has none"
+            )));
+        };
+        let mut rng = Rng::new(spec.seed ^ frame.stamp_ns, 0x5eed);
+        frame.weak_labels = sample_weak_labels(truth, count, &mut rng);
+    }
+    if !spec.full && frame.weak_labels.is_empty() {
+        return Err(Error::msg(format!(
+            "{origin}: no weak labels (a `…/weak_labels` topic, as `lidarflow simulate --labels N` and \
+             `convert kitti --labels N` write; or pass --labels N to sample them from the truth)"
+        )));
+    }
+    Ok(frame)
+}
+
+/// Presence of each class among `labels` (ids, 0 ignored), as 0/1 over the
+/// `classes` network classes (ids 1..=classes).
+pub fn presence(labels: impl IntoIterator<Item = u16>, classes: usize) -> Vec<f32> {
+    let mut out = vec![0f32; classes];
+    for c in labels {
+        if c > 0 && (c as usize) <= classes {
+            out[c as usize - 1] = 1.0;
+        }
+    }
+    out
+}
+
+/// The file part of an origin, for the model's record of what it was trained on.
+pub fn log_name(path: &Path) -> String {
+    path.file_name()
+        .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
+}

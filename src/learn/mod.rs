@@ -1,0 +1,41 @@
+//! The network (paper §III-B, DESIGN §5): weak-label training in burn and
+//! inference for the `segment` operator.
+//!
+//! [`range_image`] lays a cloud out as a rings × azimuth image and takes
+//! labels back to every point; [`range_net`] is the `range` backbone, a conv2d
+//! U-Net with the paper's reconstruction attention, presence and cluster
+//! heads; [`losses`] holds the loss functions; [`dataset`] runs the front end
+//! over drive logs into training frames; [`train`] is the trainer with the six
+//! losses and the pseudo-label refresh through the merge; [`model`] saves,
+//! loads and runs a trained model.
+//!
+//! Network class `k` is class id `k + 1` of the class table (`unlabelled` is
+//! never predicted).
+
+pub mod dataset;
+pub mod losses;
+pub mod model;
+pub mod range_image;
+pub mod range_net;
+pub mod train;
+
+pub use model::{Prediction, SegmentModel};
+
+use burn::tensor::Device;
+
+/// A CPU backend by name: `flex` (the default, measured faster: `lidarflow bench segment`) or `ndarray`.
+pub fn cpu_device(name: &str) -> crate::Result<Device> {
+    match name {
+        "flex" => Ok(Device::flex()),
+        #[allow(deprecated)] // NdArray stays measurable until upstream removes it.
+        "ndarray" => Ok(Device::ndarray()),
+        other => Err(crate::Error::msg(format!(
+            "unknown backend '{other}' (flex or ndarray{})",
+            if cfg!(any(feature = "wgpu", feature = "cuda")) {
+                "; GPU backends: wgpu, cuda"
+            } else {
+                ""
+            }
+        ))),
+    }
+}

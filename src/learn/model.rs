@@ -1,0 +1,177 @@
+//! A trained model on disk and in use: `model.bpk` (burn's burnpack record of
+//! the weights) beside `model.json` (what the weights need: backbone, shape,
+//! image layout, class table, and what they were trained on), and inference
+//! from a cloud to per-point classes and scores.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use super::range_image::{RangeImage, RangeView, Vote, INPUT_CHANNELS};
+use super::range_net::{RangeNet, RangeNetConfig};
+use crate::error::{Error, Result};
+use crate::frame::{ClassTable, PointCloud, UNLABELLED};
+
+/// The format tag of `model.json`.
+pub const FORMAT: &str = "lidarflow-model/1";
+
+/// Everything `model.json` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelCard {
+    /// [`FORMAT`].
+    pub format: String,
+    /// The backbone (`range`).
+    pub backbone: String,
+    /// The network's shape.
+    pub net: RangeNetConfig,
+    /// The image layout.
+    pub view: RangeView,
+    /// The labels-to-points vote.
+    pub vote: Vote,
+    /// Class names by id, `unlabelled` (0) first.
+    pub classes: Vec<String>,
+    /// How it was trained (the trainer's settings, as JSON).
+    pub training: serde_json::Value,
+    /// The logs it was trained on.
+    pub data: Vec<String>,
+}
+
+/// A model ready for inference (or for more training).
+#[derive(Debug, Clone)]
+pub struct SegmentModel {
+    /// Its card.
+    pub card: ModelCard,
+    /// The network.
+    pub net: RangeNet,
+    /// Where its tensors live.
+    pub device: Device,
+}
+
+/// A prediction for every point of a cloud.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// Class id per point.
+    pub semantic: Vec<u16>,
+    /// Softmax probability of that class.
+    pub score: Vec<f32>,
+}
+
+/// The weights file of a model directory.
+pub fn weights_path(dir: &Path) -> PathBuf {
+    dir.join("model.bpk")
+}
+
+/// The card of a model directory.
+pub fn card_path(dir: &Path) -> PathBuf {
+    dir.join("model.json")
+}
+
+impl SegmentModel {
+    /// Save to `dir` (created if needed): `model.bpk` and `model.json`.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
+        let json = serde_json::to_string_pretty(&self.card).map_err(|e| Error::msg(e.to_string()))?;
+        std::fs::write(card_path(dir), json + "\n").map_err(|e| Error::file(card_path(dir), e))?;
+        self.net.valid().save_file(weights_path(dir)).map_err(|e| {
+            Error::msg(format!(
+                "{}: cannot write the weights: {e:?}",
+                weights_path(dir).display()
+            ))
+        })
+    }
+
+    /// Load from `dir` onto `device`, checking that it is a `range` model for `classes`.
+    pub fn load(dir: &Path, device: &Device, classes: &ClassTable) -> Result<Self> {
+        let card_file = card_path(dir);
+        let text = std::fs::read_to_string(&card_file).map_err(|e| Error::file(&card_file, e))?;
+        let card: ModelCard = serde_json::from_str(&text)
+            .map_err(|e| Error::msg(format!("{}: not a lidarflow model card: {e}", card_file.display())))?;
+        if card.format != FORMAT {
+            return Err(Error::msg(format!(
+                "{}: format '{}', this build reads '{FORMAT}'",
+                card_file.display(),
+                card.format
+            )));
+        }
+        if card.backbone != "range" {
+            return Err(Error::msg(format!(
+                "{}: backbone '{}' is not built in this version (only 'range')",
+                card_file.display(),
+                card.backbone
+            )));
+        }
+        let ours: Vec<String> = classes.iter().map(|c| c.name.clone()).collect();
+        if card.classes != ours {
+            return Err(Error::msg(format!(
+                "{}: trained for another class table ({} classes: {}…), the pipeline's has {}",
+                card_file.display(),
+                card.classes.len(),
+                card.classes
+                    .iter()
+                    .skip(1)
+                    .take(3)
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                ours.len()
+            )));
+        }
+        let weights = weights_path(dir);
+        let net = card
+            .net
+            .init(device)
+            .try_load_file(&weights)
+            .map_err(|e| Error::msg(format!("{}: cannot load the weights: {e:?}", weights.display())))?;
+        Ok(Self {
+            card,
+            net,
+            device: device.clone(),
+        })
+    }
+
+    /// The input tensor of one image.
+    pub fn input(&self, features: Vec<f32>) -> Tensor<4> {
+        let v = self.card.view;
+        Tensor::from_data(
+            TensorData::new(features, [1, INPUT_CHANNELS, v.rows, v.cols]),
+            &self.device,
+        )
+    }
+
+    /// Class and probability per pixel of an image (class 0 on empty pixels), from P_out.
+    pub fn classify_pixels(&self, image: &RangeImage, features: Vec<f32>) -> (Vec<u16>, Vec<f32>) {
+        let out = self.net.forward(self.input(features), 0);
+        let classes = self.card.net.classes;
+        let logits: Vec<f32> = out.logits.into_data().try_into_vec::<f32>().expect("float logits");
+        let plane = image.view.pixels();
+        let mut class = vec![UNLABELLED; plane];
+        let mut score = vec![0f32; plane];
+        for p in 0..plane {
+            if image.winner[p] == super::range_image::NONE {
+                continue;
+            }
+            let (mut best, mut best_logit) = (0, f32::NEG_INFINITY);
+            for c in 0..classes {
+                let l = logits[c * plane + p];
+                if l > best_logit {
+                    (best, best_logit) = (c, l);
+                }
+            }
+            let sum: f32 = (0..classes).map(|c| (logits[c * plane + p] - best_logit).exp()).sum();
+            class[p] = best as u16 + 1;
+            score[p] = 1.0 / sum;
+        }
+        (class, score)
+    }
+
+    /// Classes and scores for every point of `points`.
+    pub fn predict(&self, points: &PointCloud, normals: Option<&[[f32; 3]]>, curvature: Option<&[f32]>) -> Prediction {
+        let image = self.card.view.project(points);
+        let features = image.features(points, normals, curvature);
+        let (class, score) = self.classify_pixels(&image, features);
+        let (semantic, score) = image.labels_to_points(&class, &score, self.card.vote);
+        Prediction { semantic, score }
+    }
+}

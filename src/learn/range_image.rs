@@ -1,0 +1,330 @@
+//! The range view: a spinning sensor's cloud as a rings × azimuth image, the
+//! network's input features per pixel, and labels back from pixels to every
+//! point (RangeNet++-style: the pixel, then a k-nearest vote by range in a
+//! small image window, so that points hidden behind a pixel's winner and the
+//! pixels' blurred borders are labelled by what lies at their own range).
+
+use serde::{Deserialize, Serialize};
+
+use crate::frame::PointCloud;
+
+/// No pixel (a point outside the image) or no point (an empty pixel).
+pub const NONE: u32 = u32::MAX;
+
+/// Input channels per pixel: range, x, y, z, intensity, normal (3), curvature, occupied.
+pub const INPUT_CHANNELS: usize = 10;
+
+/// How clouds are laid out as images.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RangeView {
+    /// Image rows (beams).
+    pub rows: usize,
+    /// Image columns (azimuth bins over 360°).
+    pub cols: usize,
+    /// Elevation of the top row, degrees, for clouds without a `ring` field.
+    pub fov_up_deg: f32,
+    /// Elevation of the bottom row, degrees.
+    pub fov_down_deg: f32,
+}
+
+impl RangeView {
+    /// HDL-64E (KITTI): 64 rows × 512 columns, +3° … −25° when rings are unknown.
+    pub const HDL64: RangeView = RangeView {
+        rows: 64,
+        cols: 512,
+        fov_up_deg: 3.0,
+        fov_down_deg: -25.0,
+    };
+
+    /// Pixels per image.
+    pub fn pixels(&self) -> usize {
+        self.rows * self.cols
+    }
+
+    /// Lay `points` out as an image. The row is the point's `ring` when the
+    /// cloud has one with fewer rings than rows (ring 0 = the top beam, as the
+    /// simulator and Velodyne drivers number them after sorting by elevation),
+    /// else its elevation binned over the field of view; the column is its
+    /// azimuth, forward in the middle. Each pixel keeps its nearest point.
+    pub fn project(&self, points: &PointCloud) -> RangeImage {
+        let n = points.len();
+        let (rows, cols) = (self.rows, self.cols);
+        let rings = points
+            .ring
+            .as_ref()
+            .filter(|r| r.len() == n && r.iter().all(|&v| (v as usize) < rows));
+        let (up, down) = (self.fov_up_deg.to_radians(), self.fov_down_deg.to_radians());
+        let mut pixel_of_point = vec![NONE; n];
+        let mut range_of_point = vec![0f32; n];
+        let mut winner = vec![NONE; rows * cols];
+        let mut range = vec![f32::INFINITY; rows * cols];
+        for i in 0..n {
+            let [x, y, z] = points.position(i);
+            let r = (x * x + y * y + z * z).sqrt();
+            range_of_point[i] = r;
+            if !r.is_finite() || r < 1e-3 {
+                continue;
+            }
+            let row = match rings {
+                Some(ring) => ring[i] as usize,
+                None => {
+                    let elevation = (z / r).asin();
+                    let v = (up - elevation) / (up - down);
+                    (v * rows as f32).floor().clamp(0.0, rows as f32 - 1.0) as usize
+                }
+            };
+            let u = 0.5 * (1.0 - y.atan2(x) / std::f32::consts::PI);
+            let col = ((u * cols as f32).floor() as isize).rem_euclid(cols as isize) as usize;
+            let p = row * cols + col;
+            pixel_of_point[i] = p as u32;
+            if r < range[p] {
+                range[p] = r;
+                winner[p] = i as u32;
+            }
+        }
+        RangeImage {
+            view: *self,
+            pixel_of_point,
+            range_of_point,
+            winner,
+        }
+    }
+}
+
+/// A cloud laid out by [`RangeView::project`].
+#[derive(Debug, Clone)]
+pub struct RangeImage {
+    /// The layout.
+    pub view: RangeView,
+    /// Pixel of each point (`row * cols + col`), [`NONE`] for points at the origin.
+    pub pixel_of_point: Vec<u32>,
+    /// Range of each point, metres.
+    pub range_of_point: Vec<f32>,
+    /// The nearest point of each pixel, [`NONE`] where empty.
+    pub winner: Vec<u32>,
+}
+
+impl RangeImage {
+    /// Occupied pixels.
+    pub fn occupied(&self) -> usize {
+        self.winner.iter().filter(|&&w| w != NONE).count()
+    }
+
+    /// The network's input, channel-major (`[INPUT_CHANNELS, rows, cols]`):
+    /// range / 50 m, x and y / 50 m, z / 3 m, intensity, the normal, curvature
+    /// × 10, and 1 where a point is. Empty pixels are all zero.
+    pub fn features(&self, points: &PointCloud, normals: Option<&[[f32; 3]]>, curvature: Option<&[f32]>) -> Vec<f32> {
+        let plane = self.view.pixels();
+        let mut out = vec![0f32; INPUT_CHANNELS * plane];
+        for (p, &w) in self.winner.iter().enumerate() {
+            if w == NONE {
+                continue;
+            }
+            let i = w as usize;
+            let [x, y, z] = points.position(i);
+            let normal = normals.map_or([0.0; 3], |n| n[i]);
+            let values = [
+                self.range_of_point[i] / 50.0,
+                x / 50.0,
+                y / 50.0,
+                z / 3.0,
+                points.intensity[i],
+                normal[0],
+                normal[1],
+                normal[2],
+                curvature.map_or(0.0, |c| c[i] * 10.0),
+                1.0,
+            ];
+            for (c, v) in values.into_iter().enumerate() {
+                out[c * plane + p] = v;
+            }
+        }
+        out
+    }
+
+    /// A per-point value read at the pixel's winner (`fill` for empty pixels).
+    pub fn per_pixel<T: Copy>(&self, per_point: &[T], fill: T) -> Vec<T> {
+        self.winner
+            .iter()
+            .map(|&w| if w == NONE { fill } else { per_point[w as usize] })
+            .collect()
+    }
+
+    /// Labels for every point from per-pixel classes and scores: each point
+    /// votes among the `k` pixels of the `window` × `window` neighbourhood of
+    /// its own pixel whose range is nearest its own, within `cutoff` metres;
+    /// the majority class wins (ties to the nearer pixel), its score the best
+    /// voter's. A point with no voter takes its own pixel's class.
+    pub fn labels_to_points(&self, class: &[u16], score: &[f32], vote: Vote) -> (Vec<u16>, Vec<f32>) {
+        use rayon::prelude::*;
+        let side = vote.window * vote.window;
+        let voted: Vec<(u16, f32)> = (0..self.pixel_of_point.len())
+            .into_par_iter()
+            .map_init(
+                || (Vec::with_capacity(side), Vec::with_capacity(vote.k)),
+                |(candidates, tally), i| self.vote_one(i, class, score, vote, candidates, tally),
+            )
+            .collect();
+        voted.into_iter().unzip()
+    }
+
+    /// The vote of point `i` (class 0 for a point outside the image).
+    fn vote_one(
+        &self,
+        i: usize,
+        class: &[u16],
+        score: &[f32],
+        vote: Vote,
+        candidates: &mut Vec<(f32, usize)>,
+        tally: &mut Vec<(u16, u32, f32)>,
+    ) -> (u16, f32) {
+        let (rows, cols) = (self.view.rows as isize, self.view.cols as isize);
+        let half = (vote.window / 2) as isize;
+        let p = self.pixel_of_point[i];
+        if p == NONE {
+            return (0, 0.0);
+        }
+        let (row, col) = ((p as isize) / cols, (p as isize) % cols);
+        let r = self.range_of_point[i];
+        candidates.clear();
+        for rr in (row - half).max(0)..=(row + half).min(rows - 1) {
+            for dc in -half..=half {
+                let q = (rr * cols + (col + dc).rem_euclid(cols)) as usize;
+                let w = self.winner[q];
+                if w == NONE {
+                    continue;
+                }
+                let d = (self.range_of_point[w as usize] - r).abs();
+                if d <= vote.cutoff {
+                    candidates.push((d, q));
+                }
+            }
+        }
+        if candidates.is_empty() {
+            return (class[p as usize], score[p as usize]);
+        }
+        candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        tally.clear();
+        for &(_, q) in candidates.iter().take(vote.k) {
+            match tally.iter_mut().find(|t| t.0 == class[q]) {
+                Some(t) => {
+                    t.1 += 1;
+                    t.2 = t.2.max(score[q]);
+                }
+                None => tally.push((class[q], 1, score[q])),
+            }
+        }
+        // First entry among the most voted: the class of the nearest pixel wins ties.
+        let best = tally.iter().fold(tally[0], |b, t| if t.1 > b.1 { *t } else { b });
+        (best.0, best.2)
+    }
+}
+
+/// The k-nearest vote of [`RangeImage::labels_to_points`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Vote {
+    /// Voters per point.
+    pub k: usize,
+    /// Side of the image window searched, pixels (odd).
+    pub window: usize,
+    /// Largest range difference of a voter, metres.
+    pub cutoff: f32,
+}
+
+impl Default for Vote {
+    /// RangeNet++'s post-processing settings: 5 voters in a 5 × 5 window within 1 m.
+    fn default() -> Self {
+        Self {
+            k: 5,
+            window: 5,
+            cutoff: 1.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(points: &[[f32; 3]], ring: Option<Vec<u16>>) -> PointCloud {
+        let mut c = PointCloud::with_capacity(points.len());
+        for p in points {
+            c.push(p[0], p[1], p[2], 0.5);
+        }
+        c.ring = ring;
+        c
+    }
+
+    const VIEW: RangeView = RangeView {
+        rows: 4,
+        cols: 8,
+        fov_up_deg: 10.0,
+        fov_down_deg: -30.0,
+    };
+
+    #[test]
+    fn forward_lies_in_the_middle_column_and_rings_pick_rows() {
+        // Straight ahead, straight left, behind; rings 0, 2, 3.
+        let c = cloud(
+            &[[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [-10.0, 0.01, 0.0]],
+            Some(vec![0, 2, 3]),
+        );
+        let image = VIEW.project(&c);
+        // u = 0.5 (forward) → column 4; left (azimuth +90°) → u = 0.25 → column 2; behind → column 0.
+        assert_eq!(image.pixel_of_point, vec![4, 2 * 8 + 2, 3 * 8]);
+    }
+
+    #[test]
+    fn without_rings_the_elevation_picks_the_row() {
+        // Elevation 0° lies 10/40 of the way down from +10°: row 1 of 4.
+        let c = cloud(&[[10.0, 0.0, 0.0], [10.0, 0.0, -10.0]], None);
+        let image = VIEW.project(&c);
+        // −45° is below the field of view: clamped to the bottom row.
+        assert_eq!(image.pixel_of_point, vec![8 + 4, 3 * 8 + 4]);
+    }
+
+    #[test]
+    fn the_nearest_point_wins_a_pixel_and_every_point_gets_a_label() {
+        // Three points in one pixel: 10 m, 10.3 m and 20 m away; one more at 12.2 m a pixel to the side.
+        let c = cloud(
+            &[[10.0, 0.0, 0.0], [10.3, 0.0, 0.0], [20.0, 0.0, 0.0], [8.5, -8.7, 0.0]],
+            Some(vec![1, 1, 1, 1]),
+        );
+        let image = VIEW.project(&c);
+        assert_eq!(image.winner[8 + 4], 0);
+        assert_eq!(image.occupied(), 2);
+        let mut class = vec![0u16; VIEW.pixels()];
+        let mut score = vec![0f32; VIEW.pixels()];
+        class[8 + 4] = 7;
+        score[8 + 4] = 0.9;
+        let side = image.pixel_of_point[3] as usize;
+        assert_ne!(side, 8 + 4);
+        class[side] = 3;
+        score[side] = 0.6;
+        let (labels, scores) = image.labels_to_points(&class, &score, Vote::default());
+        // The 10.3 m point votes with the 10 m winner (the side pixel is 1.9 m off); the 20 m
+        // point has no voter within 1 m and keeps its pixel's class.
+        assert_eq!(labels, vec![7, 7, 7, 3]);
+        assert_eq!(scores, vec![0.9, 0.9, 0.9, 0.6]);
+        // With a 3 m cutoff the 10.3 m and 12.2 m points see both pixels: a tie, won by the nearer.
+        let wide = Vote {
+            cutoff: 3.0,
+            ..Vote::default()
+        };
+        assert_eq!(image.labels_to_points(&class, &score, wide).0, vec![7, 7, 7, 3]);
+    }
+
+    #[test]
+    fn features_fill_occupied_pixels_only() {
+        let c = cloud(&[[10.0, 0.0, 0.0]], Some(vec![0]));
+        let image = VIEW.project(&c);
+        let f = image.features(&c, Some(&[[0.0, 0.0, 1.0]]), Some(&[0.5]));
+        let plane = VIEW.pixels();
+        let at = |ch: usize| f[ch * plane + 4];
+        assert_eq!(
+            [at(0), at(1), at(3), at(4), at(7), at(8), at(9)],
+            [0.2, 0.2, 0.0, 0.5, 1.0, 5.0, 1.0]
+        );
+        assert_eq!(f.iter().filter(|&&v| v != 0.0).count(), 6);
+    }
+}

@@ -1,0 +1,203 @@
+//! The `range` backbone: a U-Net over the range image (DESIGN §5), conv2d
+//! throughout because dense convolution is the CPU backends' fast path.
+//!
+//! Encoder: a 3 × 3 stem, then per level a residual block (two 3 × 3
+//! convolutions) and a stride-2 convolution to the next; at the coarsest level
+//! the paper's reconstruction self-attention (Q = P·W1, K = P·W2,
+//! A = softmax(Q·Kᵀ/√d), P' = A·P). Decoder: nearest ×2 upsampling, the
+//! encoder's skip concatenated, one 3 × 3 convolution per level; P and P' go
+//! through the same decoder as one batch, giving P_out and P'_out. Heads: 1 × 1
+//! per-pixel logits, the last decoder features as per-pixel embeddings, a
+//! max-pooled scene class-presence head, and the cluster head that turns an
+//! embedding averaged over a cluster into cluster logits.
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
+use burn::tensor::{activation, Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use super::range_image::INPUT_CHANNELS;
+
+/// Shape of a [`RangeNet`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RangeNetConfig {
+    /// Channels per level, finest first; each level after the first halves rows and columns.
+    pub widths: Vec<usize>,
+    /// Output classes (the class table without `unlabelled`).
+    pub classes: usize,
+    /// Width of the attention's queries and keys.
+    pub attention: usize,
+}
+
+impl RangeNetConfig {
+    /// The shipped shape: widths 16/32/64/64 (64 × 512 → 8 × 64 at the bottom).
+    pub fn small(classes: usize) -> Self {
+        Self {
+            widths: vec![16, 32, 64, 64],
+            classes,
+            attention: 32,
+        }
+    }
+
+    /// Build the network with fresh weights on `device`.
+    pub fn init(&self, device: &Device) -> RangeNet {
+        let w = &self.widths;
+        let conv = |cin: usize, cout: usize, k: usize, stride: usize| {
+            Conv2dConfig::new([cin, cout], [k, k])
+                .with_stride([stride, stride])
+                .with_padding(if k == 1 {
+                    PaddingConfig2d::Valid
+                } else {
+                    PaddingConfig2d::Explicit(1, 1, 1, 1)
+                })
+                .init(device)
+        };
+        let block = |c: usize| ResidualBlock {
+            first: conv(c, c, 3, 1),
+            second: conv(c, c, 3, 1),
+        };
+        let levels = w.len();
+        let bottom = w[levels - 1];
+        RangeNet {
+            stem: conv(INPUT_CHANNELS, w[0], 3, 1),
+            encoder: w.iter().map(|&c| block(c)).collect(),
+            down: (1..levels).map(|l| conv(w[l - 1], w[l], 3, 2)).collect(),
+            query: LinearConfig::new(bottom, self.attention).with_bias(false).init(device),
+            key: LinearConfig::new(bottom, self.attention).with_bias(false).init(device),
+            // Decoder level l (from the bottom up) takes the upsampled level l+1 and the skip of level l.
+            decoder: (0..levels - 1)
+                .rev()
+                .map(|l| conv(w[l + 1] + w[l], w[l], 3, 1))
+                .collect(),
+            head: conv(w[0], self.classes, 1, 1),
+            presence: LinearConfig::new(bottom, self.classes).init(device),
+            cluster_head: LinearConfig::new(w[0], self.classes).init(device),
+        }
+    }
+}
+
+/// Two 3 × 3 convolutions with a residual connection.
+#[derive(Module, Debug)]
+pub struct ResidualBlock {
+    first: Conv2d,
+    second: Conv2d,
+}
+
+impl ResidualBlock {
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let y = activation::relu(self.first.forward(x.clone()));
+        activation::relu(self.second.forward(y) + x)
+    }
+}
+
+/// The range-view U-Net; see the module docs.
+#[derive(Module, Debug)]
+pub struct RangeNet {
+    stem: Conv2d,
+    encoder: Vec<ResidualBlock>,
+    down: Vec<Conv2d>,
+    query: Linear,
+    key: Linear,
+    decoder: Vec<Conv2d>,
+    head: Conv2d,
+    presence: Linear,
+    cluster_head: Linear,
+}
+
+/// What one forward pass gives.
+#[derive(Debug, Clone)]
+pub struct RangeOutput {
+    /// P_out: per-pixel logits `[batch, classes, rows, cols]`.
+    pub logits: Tensor<4>,
+    /// P'_out, the decode of the attended bottom, for the first `reconstruct` images.
+    pub reconstructed: Option<Tensor<4>>,
+    /// Per-pixel embeddings of P_out `[batch, widths[0], rows, cols]`.
+    pub embedding: Tensor<4>,
+    /// Scene class-presence logits `[batch, classes]`.
+    pub presence: Tensor<2>,
+}
+
+impl RangeNet {
+    /// Forward `input` (`[batch, INPUT_CHANNELS, rows, cols]`, rows and columns
+    /// divisible by 2^(levels − 1)); P'_out is decoded for the first
+    /// `reconstruct` images of the batch (0: none, as at inference).
+    pub fn forward(&self, input: Tensor<4>, reconstruct: usize) -> RangeOutput {
+        let mut x = activation::relu(self.stem.forward(input));
+        let mut skips = Vec::with_capacity(self.encoder.len());
+        for (level, block) in self.encoder.iter().enumerate() {
+            if level > 0 {
+                x = activation::relu(self.down[level - 1].forward(x));
+            }
+            x = block.forward(x);
+            skips.push(x.clone());
+        }
+        let bottom = skips.pop().expect("at least one level");
+        let [batch, channels, h, w] = bottom.dims();
+        let pooled = bottom
+            .clone()
+            .reshape([batch, channels, h * w])
+            .max_dim(2)
+            .reshape([batch, channels]);
+        let presence = self.presence.forward(pooled);
+
+        // Decode P for every image and P' for the first `reconstruct` ones, as one batch.
+        let mut x = bottom.clone();
+        if reconstruct > 0 {
+            let attended = self.attend(bottom.narrow(0, 0, reconstruct));
+            x = Tensor::cat(vec![x, attended], 0);
+        }
+        let decoded = batch + reconstruct;
+        for (conv, skip) in self.decoder.iter().zip(skips.into_iter().rev()) {
+            let skip = if reconstruct > 0 {
+                Tensor::cat(vec![skip.clone(), skip.narrow(0, 0, reconstruct)], 0)
+            } else {
+                skip
+            };
+            x = activation::relu(conv.forward(Tensor::cat(vec![upsample(x), skip], 1)));
+        }
+        let logits = self.head.forward(x.clone());
+        let (logits, reconstructed, embedding) = if reconstruct > 0 {
+            (
+                logits.clone().narrow(0, 0, batch),
+                Some(logits.narrow(0, batch, decoded - batch)),
+                x.narrow(0, 0, batch),
+            )
+        } else {
+            (logits, None, x)
+        };
+        RangeOutput {
+            logits,
+            reconstructed,
+            embedding,
+            presence,
+        }
+    }
+
+    /// The reconstruction module's self-attention over the bottom's pixels.
+    fn attend(&self, bottom: Tensor<4>) -> Tensor<4> {
+        let [batch, channels, h, w] = bottom.dims();
+        let tokens = bottom.reshape([batch, channels, h * w]).swap_dims(1, 2); // [b, hw, c]
+        let q = self.query.forward(tokens.clone());
+        let k = self.key.forward(tokens.clone());
+        let d = q.dims()[2] as f64;
+        let attention = activation::softmax(q.matmul(k.swap_dims(1, 2)).div_scalar(d.sqrt()), 2);
+        attention
+            .matmul(tokens)
+            .swap_dims(1, 2)
+            .reshape([batch, channels, h, w])
+    }
+
+    /// Cluster logits `[clusters, classes]` from embeddings averaged over each cluster `[clusters, widths[0]]`.
+    pub fn cluster_logits(&self, mean_embedding: Tensor<2>) -> Tensor<2> {
+        self.cluster_head.forward(mean_embedding)
+    }
+}
+
+/// Nearest-neighbour ×2 upsampling of `[b, c, h, w]`.
+fn upsample(x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    x.reshape([b, c, h, 1, w, 1])
+        .expand([b, c, h, 2, w, 2])
+        .reshape([b, c, 2 * h, 2 * w])
+}

@@ -1,0 +1,792 @@
+//! Weak-label training (paper §III-B, DESIGN §5): one frame and its augmented
+//! copy per step, the six losses, Adam with step decay, and the pseudo labels
+//! grown again through the merge with the cluster network's class
+//! distributions every few epochs, the semantic weight rising as training goes.
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{activation, Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use super::dataset::{presence, FrontEnd, TrainingFrame};
+use super::losses::{binary_cross_entropy, cross_entropy, js_divergence, one_hot, weighted_one_hot};
+use super::range_image::{RangeImage, INPUT_CHANNELS, NONE};
+use super::range_net::{RangeNet, RangeNetConfig};
+use crate::frame::{ClassTable, PointCloud};
+use crate::rng::Rng;
+
+/// One number per loss: its weight in [`TrainConfig::weights`] (0 switches it
+/// off), its value in [`StepLosses`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LossTerms {
+    /// L_Cls: BCE of the scene class-presence head against the classes clicked.
+    pub cls: f32,
+    /// L_Clus: CE of cluster logits on segments holding weak labels.
+    pub clus: f32,
+    /// L_Aug: JS between P_out on the frame and on its augmented copy, over common points.
+    pub aug: f32,
+    /// L_Rec: JS between P_out and P'_out.
+    pub rec: f32,
+    /// L_Att: CE of P_out on the weak labels (all truth with `full`).
+    pub att: f32,
+    /// L_WSL: CE of P'_out on the pseudo labels.
+    pub wsl: f32,
+}
+
+impl LossTerms {
+    /// Every term `v`.
+    pub const fn all(v: f32) -> Self {
+        Self {
+            cls: v,
+            clus: v,
+            aug: v,
+            rec: v,
+            att: v,
+            wsl: v,
+        }
+    }
+
+    /// The terms by name, in CSV order.
+    pub fn named(&self) -> [(&'static str, f32); 6] {
+        [
+            ("cls", self.cls),
+            ("clus", self.clus),
+            ("aug", self.aug),
+            ("rec", self.rec),
+            ("att", self.att),
+            ("wsl", self.wsl),
+        ]
+    }
+}
+
+/// The augmented copy of each step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Augment {
+    /// Mirror left-right (y → −y) with probability ½.
+    pub flip: bool,
+    /// Rotate about z by a uniform angle.
+    pub rotate: bool,
+    /// Scale by a factor within 1 ± this.
+    pub scale: f32,
+    /// Share of points dropped.
+    pub drop: f32,
+}
+
+impl Default for Augment {
+    fn default() -> Self {
+        Self {
+            flip: true,
+            rotate: true,
+            scale: 0.05,
+            drop: 0.1,
+        }
+    }
+}
+
+/// Everything a training run reads besides its data.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Passes over the frames.
+    pub epochs: usize,
+    /// Adam's learning rate at the start.
+    pub lr: f64,
+    /// Fractions of the run after which the rate is multiplied by `decay`.
+    pub decay_at: Vec<f64>,
+    /// The step decay factor.
+    pub decay: f64,
+    /// Seed of weights, frame order and augmentation.
+    pub seed: u64,
+    /// Grow the pseudo labels again every this many epochs (0: never).
+    pub refresh_every: usize,
+    /// The merge's semantic weight `a` reaches this at the end of the run.
+    pub semantic_weight: f32,
+    /// The losses' weights.
+    pub weights: LossTerms,
+    /// The augmented copy.
+    pub augment: Augment,
+    /// Train on every truth label (the fully supervised reference) instead of weak ones.
+    pub full: bool,
+    /// Network widths, finest level first.
+    pub widths: Vec<usize>,
+    /// Class balancing of the per-point cross-entropies: class c weighs
+    /// (n_max / n_c)^this, n_c its count among the training targets (clicks and
+    /// pseudo labels, or the truth with `full`); 0 = off, 0.5 = inverse square root.
+    pub class_balance: f32,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 12,
+            lr: 1e-3,
+            decay_at: vec![0.6, 0.85],
+            decay: 0.2,
+            seed: 1,
+            refresh_every: 3,
+            semantic_weight: 0.5,
+            weights: LossTerms::all(1.0),
+            augment: Augment::default(),
+            full: false,
+            widths: RangeNetConfig::small(1).widths,
+            class_balance: 0.5,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The learning rate at `fraction` of the run.
+    pub fn lr_at(&self, fraction: f64) -> f64 {
+        let decays = self.decay_at.iter().filter(|&&f| fraction >= f).count();
+        self.lr * self.decay.powi(decays as i32)
+    }
+}
+
+/// Loss values of one step (0 where switched off).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StepLosses {
+    /// Weighted sum.
+    pub total: f32,
+    /// Each loss.
+    pub terms: LossTerms,
+}
+
+impl Default for StepLosses {
+    fn default() -> Self {
+        Self {
+            total: 0.0,
+            terms: LossTerms::all(0.0),
+        }
+    }
+}
+
+impl StepLosses {
+    /// CSV header of [`StepLosses::csv`].
+    pub const CSV_HEADER: &'static str = "total,cls,clus,aug,rec,att,wsl";
+
+    /// The values as one CSV row.
+    pub fn csv(&self) -> String {
+        let terms = self.terms.named().map(|(_, v)| format!("{v:.6}"));
+        format!("{:.6},{}", self.total, terms.join(","))
+    }
+}
+
+/// Where a loss's value goes in [`StepLosses`].
+type LossSlot = fn(&mut StepLosses) -> &mut f32;
+
+/// What the trainer reports as it goes.
+pub trait TrainObserver {
+    /// After every step.
+    fn step(&mut self, _epoch: usize, _step: usize, _lr: f64, _losses: &StepLosses) {}
+    /// After the pseudo labels were grown again (`a`: the semantic weight used),
+    /// with their mean coverage and precision against the truth where the frames have it.
+    fn refreshed(&mut self, _epoch: usize, _a: f32, _quality: Option<(f64, f64)>) {}
+}
+
+impl TrainObserver for () {}
+
+/// A training run in progress: the network, its optimiser and the frames.
+pub struct Trainer {
+    /// The settings.
+    pub config: TrainConfig,
+    /// The network (on an autodiff device).
+    pub net: RangeNet,
+    device: Device,
+    inference: Device,
+    classes: usize,
+    optimiser: burn::optim::ModuleOptimizer,
+    rng: Rng,
+    steps: usize,
+    class_weight: Vec<f32>,
+}
+
+impl Trainer {
+    /// A fresh network for `classes` on `device` (a plain device; autodiff is added here).
+    pub fn new(config: TrainConfig, classes: &ClassTable, device: &Device) -> Self {
+        device.seed(config.seed);
+        let train_device = device.clone().autodiff();
+        let net_config = RangeNetConfig {
+            widths: config.widths.clone(),
+            ..RangeNetConfig::small(classes.len() - 1)
+        };
+        let net = net_config.init(&train_device);
+        Self {
+            rng: Rng::new(config.seed, 0x7ea1),
+            config,
+            net,
+            device: train_device,
+            inference: device.clone(),
+            classes: classes.len() - 1,
+            optimiser: AdamConfig::new().init(),
+            steps: 0,
+            class_weight: vec![1.0; classes.len() - 1],
+        }
+    }
+
+    /// Weigh the classes by how often the training targets of `frames` hold
+    /// them (see [`TrainConfig::class_balance`]); returns the weights.
+    pub fn balance_classes(&mut self, frames: &[TrainingFrame]) -> &[f32] {
+        let mut counts = vec![0u64; self.classes];
+        for f in frames {
+            let labels: Vec<u16> = if self.config.full {
+                f.truth.clone().unwrap_or_default()
+            } else {
+                let mut l = f.pseudo_labels();
+                l.extend(f.weak.iter().map(|w| w.class));
+                l
+            };
+            for c in labels.into_iter().filter(|&c| c > 0 && (c as usize) <= self.classes) {
+                counts[c as usize - 1] += 1;
+            }
+        }
+        let most = counts.iter().copied().max().unwrap_or(1).max(1) as f64;
+        self.class_weight = counts
+            .iter()
+            .map(|&n| {
+                if n == 0 {
+                    0.0
+                } else {
+                    (most / n as f64).powf(self.config.class_balance as f64).min(100.0) as f32
+                }
+            })
+            .collect();
+        &self.class_weight
+    }
+
+    /// The network's shape.
+    pub fn net_config(&self) -> RangeNetConfig {
+        RangeNetConfig {
+            widths: self.config.widths.clone(),
+            ..RangeNetConfig::small(self.classes)
+        }
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Train for the configured epochs over `frames`.
+    pub fn run(&mut self, frames: &mut [TrainingFrame], front: &FrontEnd, observer: &mut impl TrainObserver) {
+        let epochs = self.config.epochs;
+        let total_steps = (epochs * frames.len()).max(1);
+        self.balance_classes(frames);
+        for epoch in 0..epochs {
+            let mut order: Vec<usize> = (0..frames.len()).collect();
+            for i in (1..order.len()).rev() {
+                order.swap(i, self.rng.below(i + 1));
+            }
+            for (k, &f) in order.iter().enumerate() {
+                let lr = self.config.lr_at(self.steps as f64 / total_steps as f64);
+                let losses = self.step(&frames[f], lr);
+                observer.step(epoch, epoch * frames.len() + k, lr, &losses);
+            }
+            let refresh = self.config.refresh_every;
+            if !self.config.full && refresh > 0 && (epoch + 1) % refresh == 0 && epoch + 1 < epochs {
+                let a = self.config.semantic_weight * (epoch + 1) as f32 / epochs as f32;
+                for frame in frames.iter_mut() {
+                    let distributions = self.cluster_distributions(frame);
+                    frame.regrow(&front.merge, &distributions, a);
+                }
+                observer.refreshed(epoch, a, pseudo_quality(frames));
+            }
+        }
+    }
+
+    /// One optimiser step on `frame` and its augmented copy.
+    pub fn step(&mut self, frame: &TrainingFrame, lr: f64) -> StepLosses {
+        let net = self.net.clone();
+        let (total, mut losses) = self.losses(&net, frame);
+        let Some(total) = total else {
+            return losses;
+        };
+        losses.total = total.clone().into_scalar::<f32>();
+        let grads = GradientsParams::from_grads(total.backward(), &net);
+        self.net = self.optimiser.step(lr, net, grads);
+        self.steps += 1;
+        losses
+    }
+
+    /// The weighted loss of `net` on `frame` and a fresh augmented copy (for tests and probes).
+    pub fn loss_of(&mut self, net: &RangeNet, frame: &TrainingFrame) -> Tensor<1> {
+        let (total, _) = self.losses(net, frame);
+        total.unwrap_or_else(|| Tensor::zeros([1], &self.device))
+    }
+
+    /// Every switched-on loss of `net` on `frame` and its augmented copy: the
+    /// weighted sum (`None` when none applies) and each value.
+    fn losses(&mut self, net: &RangeNet, frame: &TrainingFrame) -> (Option<Tensor<1>>, StepLosses) {
+        let w = self.config.weights;
+        let (view, c) = (frame.image.view, self.classes);
+        let plane = view.pixels();
+        let copy = augmented(frame, self.config.augment, &mut self.rng);
+        let copy_image = view.project(&copy.points);
+        let copy_features = copy_image.features(&copy.points, Some(&copy.normals), Some(&copy.curvature));
+        let mut input = frame.features.clone();
+        input.extend_from_slice(&copy_features);
+        let input = Tensor::from_data(
+            TensorData::new(input, [2, INPUT_CHANNELS, view.rows, view.cols]),
+            &self.device,
+        );
+        let reconstruct = usize::from(w.rec > 0.0 || w.wsl > 0.0);
+        let out = net.forward(input, reconstruct);
+        let logits = out.logits.reshape([2, c, plane]);
+        let p_out = logits.clone().narrow(0, 0, 1).reshape([c, plane]);
+        let mut terms: Vec<(f32, Tensor<1>, LossSlot)> = Vec::new();
+
+        // L_Att: the clicks (or, fully supervised, every truth label) on P_out.
+        let supervised: Vec<Option<usize>> = if self.config.full {
+            let truth = frame.truth.as_deref().unwrap_or(&[]);
+            target_per_pixel(&frame.image, truth)
+        } else {
+            let mut t = vec![None; plane];
+            for (p, class) in frame.weak_pixels() {
+                t[p] = (class > 0).then(|| class as usize - 1);
+            }
+            t
+        };
+        if w.att > 0.0 {
+            let target = weighted_one_hot(&self.class_weight, &supervised, &self.device);
+            terms.push((w.att, cross_entropy(p_out.clone(), target), |l| &mut l.terms.att));
+        }
+        let occupied: Vec<f32> = frame
+            .image
+            .winner
+            .iter()
+            .map(|&v| f32::from(u8::from(v != NONE)))
+            .collect();
+        if let Some(rec) = out.reconstructed.map(|r| r.reshape([c, plane])) {
+            if w.wsl > 0.0 && !self.config.full {
+                let pseudo = target_per_pixel(&frame.image, &frame.pseudo_labels());
+                let target = weighted_one_hot(&self.class_weight, &pseudo, &self.device);
+                terms.push((w.wsl, cross_entropy(rec.clone(), target), |l| &mut l.terms.wsl));
+            }
+            if w.rec > 0.0 {
+                let weight = Tensor::from_data(TensorData::new(occupied.clone(), [plane]), &self.device);
+                terms.push((w.rec, js_divergence(p_out.clone(), rec, weight), |l| &mut l.terms.rec));
+            }
+        }
+        if w.aug > 0.0 {
+            let (here, there) = common_pixels(&frame.image, &copy_image, &copy.source);
+            if !here.is_empty() {
+                let m = here.len();
+                let index = |v: Vec<i64>| Tensor::from_data(TensorData::new(v, [m]), &self.device);
+                let p_copy = logits.clone().narrow(0, 1, 1).reshape([c, plane]);
+                let a = p_out.clone().select(1, index(here));
+                let b = p_copy.select(1, index(there));
+                let ones = Tensor::ones([m], &self.device);
+                terms.push((w.aug, js_divergence(a, b, ones), |l| &mut l.terms.aug));
+            }
+        }
+        if w.cls > 0.0 {
+            let present = if self.config.full {
+                presence(frame.truth.iter().flatten().copied(), c)
+            } else {
+                presence(frame.weak.iter().map(|l| l.class), c)
+            };
+            let mut both = present.clone();
+            both.extend_from_slice(&present);
+            let target = Tensor::from_data(TensorData::new(both, [2, c]), &self.device);
+            terms.push((w.cls, binary_cross_entropy(out.presence, target), |l| &mut l.terms.cls));
+        }
+        if w.clus > 0.0 && !self.config.full {
+            if let Some((averaging, labels)) = labelled_segment_means(frame) {
+                let l = labels.len();
+                let averaging = Tensor::from_data(TensorData::new(averaging, [plane, l]), &self.device);
+                let embedding = out.embedding.narrow(0, 0, 1);
+                let e = embedding.dims()[1];
+                let means = embedding.reshape([e, plane]).matmul(averaging).swap_dims(0, 1); // [l, e]
+                let cluster_logits = net.cluster_logits(means).swap_dims(0, 1); // [c, l]
+                let target = one_hot(c, &labels.iter().map(|&k| Some(k)).collect::<Vec<_>>(), &self.device);
+                terms.push((w.clus, cross_entropy(cluster_logits, target), |l| &mut l.terms.clus));
+            }
+        }
+
+        let mut losses = StepLosses::default();
+        let mut total: Option<Tensor<1>> = None;
+        for (weight, value, slot) in terms {
+            *slot(&mut losses) = value.clone().into_scalar::<f32>();
+            let weighted = value * weight;
+            total = Some(match total {
+                Some(t) => t + weighted,
+                None => weighted,
+            });
+        }
+        (total, losses)
+    }
+
+    /// Class distribution of each expansion cluster of `frame` from the
+    /// current cluster head ([`cluster_distributions`]).
+    pub fn cluster_distributions(&self, frame: &TrainingFrame) -> Vec<Vec<f32>> {
+        cluster_distributions(&self.net.valid(), &self.inference, frame)
+    }
+}
+
+/// Class distribution of each expansion cluster of `frame` from the cluster
+/// head on the cluster's mean embedding (uniform for clusters no pixel shows):
+/// what M_seg reads when the merge grows the segments again.
+pub fn cluster_distributions(net: &RangeNet, device: &Device, frame: &TrainingFrame) -> Vec<Vec<f32>> {
+    let view = frame.image.view;
+    let plane = view.pixels();
+    let input = Tensor::from_data(
+        TensorData::new(frame.features.clone(), [1, INPUT_CHANNELS, view.rows, view.cols]),
+        device,
+    );
+    let embedding = net.forward(input, 0).embedding;
+    let e = embedding.dims()[1];
+    let values: Vec<f32> = embedding.into_data().try_into_vec::<f32>().expect("float embeddings");
+    let clusters = frame.merge.stats.len();
+    let mut sums = vec![0f32; clusters * e];
+    let mut counts = vec![0u32; clusters];
+    for (p, &w) in frame.image.winner.iter().enumerate() {
+        if w == NONE {
+            continue;
+        }
+        let k = frame.cluster[w as usize] as usize - 1;
+        counts[k] += 1;
+        for ch in 0..e {
+            sums[k * e + ch] += values[ch * plane + p];
+        }
+    }
+    for (k, &n) in counts.iter().enumerate() {
+        for ch in 0..e {
+            sums[k * e + ch] /= n.max(1) as f32;
+        }
+    }
+    let means = Tensor::from_data(TensorData::new(sums, [clusters, e]), device);
+    let probabilities = activation::softmax(net.cluster_logits(means), 1);
+    let p: Vec<f32> = probabilities
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("float probabilities");
+    let c = p.len() / clusters.max(1);
+    (0..clusters)
+        .map(|k| {
+            if counts[k] == 0 {
+                vec![1.0 / c as f32; c]
+            } else {
+                p[k * c..(k + 1) * c].to_vec()
+            }
+        })
+        .collect()
+}
+
+/// Mean pseudo-label coverage and precision over the frames with truth (the
+/// truth is only measured against, never trained on).
+pub fn pseudo_quality(frames: &[TrainingFrame]) -> Option<(f64, f64)> {
+    let measured: Vec<(f64, f64)> = frames
+        .iter()
+        .filter_map(|f| Some(crate::eval::pseudo_label_quality(&f.pseudo_labels(), f.truth.as_ref()?)))
+        .collect();
+    let n = measured.len() as f64;
+    (n > 0.0).then(|| {
+        let (c, p) = measured.iter().fold((0.0, 0.0), |a, m| (a.0 + m.0, a.1 + m.1));
+        (c / n, p / n)
+    })
+}
+
+/// Network class of each pixel from per-point labels (`None` for 0 and empty pixels).
+fn target_per_pixel(image: &RangeImage, labels: &[u16]) -> Vec<Option<usize>> {
+    image
+        .winner
+        .iter()
+        .map(|&w| {
+            let l = *labels.get(w as usize)?;
+            (l > 0).then(|| l as usize - 1)
+        })
+        .collect()
+}
+
+/// The augmented copy of a frame and, per copied point, the original point it came from.
+struct Copy {
+    points: PointCloud,
+    normals: Vec<[f32; 3]>,
+    curvature: Vec<f32>,
+    source: Vec<u32>,
+}
+
+/// Flip, rotate, scale and drop points of `frame` as `augment` says.
+fn augmented(frame: &TrainingFrame, augment: Augment, rng: &mut Rng) -> Copy {
+    let flip = augment.flip && rng.chance(0.5);
+    let angle = if augment.rotate {
+        rng.range(0.0, std::f32::consts::TAU)
+    } else {
+        0.0
+    };
+    let scale = 1.0 + rng.range(-augment.scale, augment.scale);
+    let rotation = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), angle);
+    let mirror = nalgebra::Vector3::new(1.0, if flip { -1.0 } else { 1.0 }, 1.0);
+    let p = &frame.points;
+    let mut out = Copy {
+        points: PointCloud::with_capacity(p.len()),
+        normals: Vec::with_capacity(p.len()),
+        curvature: Vec::with_capacity(p.len()),
+        source: Vec::with_capacity(p.len()),
+    };
+    let mut ring = p.ring.as_ref().map(|_| Vec::with_capacity(p.len()));
+    for i in 0..p.len() {
+        if augment.drop > 0.0 && rng.chance(augment.drop) {
+            continue;
+        }
+        let v = rotation * nalgebra::Vector3::from(p.position(i)).component_mul(&mirror) * scale;
+        let n = rotation * nalgebra::Vector3::from(frame.normals[i]).component_mul(&mirror);
+        out.points.push(v.x, v.y, v.z, p.intensity[i]);
+        out.normals.push([n.x, n.y, n.z]);
+        out.curvature.push(frame.curvature[i]);
+        out.source.push(i as u32);
+        if let (Some(r), Some(src)) = (ring.as_mut(), p.ring.as_ref()) {
+            r.push(src[i]);
+        }
+    }
+    out.points.ring = ring;
+    out
+}
+
+/// Pixels of the frame and of its copy shown by the same point: `(frame pixels, copy pixels)`.
+fn common_pixels(image: &RangeImage, copy: &RangeImage, source: &[u32]) -> (Vec<i64>, Vec<i64>) {
+    let mut here = Vec::new();
+    let mut there = Vec::new();
+    for (q, &w) in copy.winner.iter().enumerate() {
+        if w == NONE {
+            continue;
+        }
+        let original = source[w as usize] as usize;
+        let p = image.pixel_of_point[original];
+        if p != NONE && image.winner[p as usize] as usize == original {
+            here.push(p as i64);
+            there.push(q as i64);
+        }
+    }
+    (here, there)
+}
+
+/// For the segments holding weak labels: a `[pixels, segments]` averaging
+/// matrix (column j is 1/n on the n pixels of segment j) and the segments'
+/// network classes. `None` when no segment holds a label.
+fn labelled_segment_means(frame: &TrainingFrame) -> Option<(Vec<f32>, Vec<usize>)> {
+    let labels = &frame.segmentation.labels;
+    let mut column = vec![usize::MAX; labels.len()];
+    let mut classes = Vec::new();
+    for (s, &l) in labels.iter().enumerate() {
+        if l > 0 {
+            column[s] = classes.len();
+            classes.push(l as usize - 1);
+        }
+    }
+    if classes.is_empty() {
+        return None;
+    }
+    let plane = frame.image.view.pixels();
+    let l = classes.len();
+    let mut averaging = vec![0f32; plane * l];
+    let mut counts = vec![0u32; l];
+    let mut member = vec![usize::MAX; plane];
+    for (p, &w) in frame.image.winner.iter().enumerate() {
+        if w == NONE {
+            continue;
+        }
+        let c = frame.cluster[w as usize] as usize - 1;
+        let s = frame.segmentation.of_cluster[c] as usize - 1;
+        if column[s] != usize::MAX {
+            member[p] = column[s];
+            counts[column[s]] += 1;
+        }
+    }
+    for (p, &j) in member.iter().enumerate() {
+        if j != usize::MAX {
+            averaging[p * l + j] = 1.0 / counts[j] as f32;
+        }
+    }
+    Some((averaging, classes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{Frame, GroundTruth, WeakLabel};
+    use crate::learn::range_image::RangeView;
+    use burn::module::{ModuleVisitor, Param};
+    use burn::tensor::Gradients;
+
+    const ROAD: u16 = 9;
+    const CAR: u16 = 1;
+
+    /// The backend's seed is global: tests that seed and train take turns.
+    static ONE_TRAINER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+    /// A road grid with a car-like wall on it: 441 + 63 points, 4 clicks, full truth.
+    fn tiny_frame() -> TrainingFrame {
+        let mut points = PointCloud::with_capacity(512);
+        let mut truth = Vec::new();
+        for i in 0..21 {
+            for j in 0..21 {
+                points.push(2.0 + 0.5 * i as f32, -5.0 + 0.5 * j as f32, -1.7, 0.3);
+                truth.push(ROAD);
+            }
+        }
+        for i in 0..9 {
+            for j in 0..7 {
+                points.push(6.0, -1.0 + 0.25 * i as f32, -1.45 + 0.2 * j as f32, 0.8);
+                truth.push(CAR);
+            }
+        }
+        let mut frame = Frame::new(0, 0, "base_link", points);
+        frame.weak_labels = [(3, ROAD), (400, ROAD), (445, CAR), (490, CAR)]
+            .map(|(point, class)| WeakLabel { point, class })
+            .to_vec();
+        frame.truth = Some(GroundTruth {
+            semantic: Some(truth),
+            ..Default::default()
+        });
+        TrainingFrame::prepare(frame, &tiny_front(), "tiny".into()).unwrap()
+    }
+
+    fn tiny_front() -> FrontEnd {
+        FrontEnd {
+            view: RangeView {
+                rows: 8,
+                cols: 32,
+                fov_up_deg: 0.0,
+                fov_down_deg: -40.0,
+            },
+            ..FrontEnd::default()
+        }
+    }
+
+    fn tiny_config() -> TrainConfig {
+        TrainConfig {
+            widths: vec![4, 8],
+            epochs: 1,
+            ..TrainConfig::default()
+        }
+    }
+
+    fn classes() -> ClassTable {
+        ClassTable::default()
+    }
+
+    /// Parameters with and without a non-zero gradient, by module path.
+    struct GradientCheck<'a> {
+        grads: &'a Gradients,
+        path: Vec<String>,
+        missing: Vec<String>,
+        seen: usize,
+    }
+
+    impl ModuleVisitor for GradientCheck<'_> {
+        fn enter_module(&mut self, name: &str, _: &str) {
+            self.path.push(name.to_string());
+        }
+        fn exit_module(&mut self, _: &str, _: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.seen += 1;
+            let reached = param
+                .val()
+                .grad(self.grads)
+                .is_some_and(|g| g.abs().sum().into_scalar::<f32>() > 0.0);
+            if !reached {
+                self.missing.push(self.path.join("."));
+            }
+        }
+    }
+
+    #[test]
+    fn every_point_lands_in_the_image_and_the_clicks_in_pixels() {
+        let frame = tiny_frame();
+        assert!(frame.image.pixel_of_point.iter().all(|&p| p != NONE));
+        assert_eq!(frame.weak_pixels().len(), 4);
+        assert!(frame.pseudo_labels().iter().filter(|&&l| l > 0).count() >= 4);
+    }
+
+    #[test]
+    fn gradients_reach_every_head_and_layer() {
+        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+        let frame = tiny_frame();
+        let device = Device::flex();
+        let mut trainer = Trainer::new(tiny_config(), &classes(), &device);
+        // Build the same loss as a step, but keep the gradients to look at them.
+        let before = trainer.net.clone();
+        let losses = trainer.step(&frame, 1e-3);
+        assert!(losses.terms.named().iter().all(|(_, v)| *v > 0.0), "{losses:?}");
+        let total = trainer.loss_of(&before, &frame);
+        let grads = total.backward();
+        let mut check = GradientCheck {
+            grads: &grads,
+            path: Vec::new(),
+            missing: Vec::new(),
+            seen: 0,
+        };
+        before.visit(&mut check);
+        assert!(check.seen > 20, "{} parameters", check.seen);
+        assert!(check.missing.is_empty(), "no gradient reaches {:?}", check.missing);
+    }
+
+    #[test]
+    fn a_few_steps_on_a_tiny_scene_reduce_the_loss() {
+        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+        let frame = tiny_frame();
+        let mut trainer = Trainer::new(tiny_config(), &classes(), &Device::flex());
+        let totals: Vec<f32> = (0..40).map(|_| trainer.step(&frame, 1e-2).total).collect();
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+        let (first, last) = (mean(&totals[..5]), mean(&totals[35..]));
+        assert!(last < 0.7 * first, "loss {first} → {last}: {totals:?}");
+    }
+
+    #[test]
+    fn training_is_reproducible_for_a_seed() {
+        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+        let frame = tiny_frame();
+        let run = |seed| {
+            let mut trainer = Trainer::new(TrainConfig { seed, ..tiny_config() }, &classes(), &Device::flex());
+            let losses: Vec<f32> = (0..3).map(|_| trainer.step(&frame, 1e-3).total).collect();
+            let probe = trainer.cluster_distributions(&frame);
+            (losses, probe)
+        };
+        let (a, b, c) = (run(7), run(7), run(8));
+        assert_eq!(a, b);
+        assert_ne!(a.0, c.0);
+    }
+
+    #[test]
+    fn a_checkpoint_saves_and_loads_to_identical_outputs() {
+        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+        use crate::learn::model::{ModelCard, SegmentModel, FORMAT};
+        use crate::learn::range_image::Vote;
+        let frame = tiny_frame();
+        let mut trainer = Trainer::new(tiny_config(), &classes(), &Device::flex());
+        for _ in 0..3 {
+            trainer.step(&frame, 1e-2);
+        }
+        let table = classes();
+        let model = SegmentModel {
+            card: ModelCard {
+                format: FORMAT.into(),
+                backbone: "range".into(),
+                net: trainer.net_config(),
+                view: frame.image.view,
+                vote: Vote::default(),
+                classes: table.iter().map(|c| c.name.clone()).collect(),
+                training: serde_json::to_value(&trainer.config).unwrap(),
+                data: vec!["tiny".into()],
+            },
+            net: trainer.net.valid(),
+            device: Device::flex(),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        model.save(dir.path()).unwrap();
+        let loaded = SegmentModel::load(dir.path(), &Device::flex(), &table).unwrap();
+        assert_eq!(loaded.card, model.card);
+        let a = model.predict(&frame.points, Some(&frame.normals), Some(&frame.curvature));
+        let b = loaded.predict(&frame.points, Some(&frame.normals), Some(&frame.curvature));
+        assert_eq!(a, b);
+        // Every point is labelled with a real class.
+        assert!(a.semantic.iter().all(|&c| c > 0));
+        // Another class table is refused by name.
+        let other = ClassTable::new([("tree", [0, 200, 0], false)]);
+        let e = SegmentModel::load(dir.path(), &Device::flex(), &other)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("another class table"), "{e}");
+    }
+}

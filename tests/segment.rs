@@ -1,0 +1,101 @@
+//! The `segment` stage with the shipped model, end to end: a simulated drive of
+//! a seed never trained on, replayed through `pipelines/replay.toml` (every
+//! stage), evaluated by `lidarflow eval`'s code against the log's truth; and
+//! the errors a user meets with a missing model or a stage in the wrong place.
+
+mod common;
+
+use std::sync::Arc;
+
+use common::root;
+use lidarflow::eval::evaluate_logs;
+use lidarflow::io::drive_log::DriveLogWriter;
+use lidarflow::ops::{BuildContext, SimSource};
+use lidarflow::pipeline::PipelineFile;
+use lidarflow::sim::SimConfig;
+use lidarflow::weak_labels::LabelCount;
+use lidarflow::{ClassTable, Pipeline};
+
+/// A drive log of `frames` simulated frames of `seed`, 20 weak labels each.
+fn drive_log(path: &std::path::Path, seed: u64, frames: u64) {
+    let classes = Arc::new(ClassTable::default());
+    let config = SimConfig {
+        seed,
+        frames,
+        labels: LabelCount::Count(20),
+        ..Default::default()
+    };
+    let mut p = Pipeline::new("simulate");
+    p.source("source", SimSource::new(config, &classes, 0.0));
+    p.sink("sink", "source", DriveLogWriter::create(path, "/sim", classes).unwrap());
+    p.run(&Default::default()).unwrap();
+}
+
+fn replay(sets: &[String]) -> lidarflow::Result<lidarflow::RunReport> {
+    let mut file = PipelineFile::load(&root().join("pipelines/replay.toml"))?;
+    for s in sets {
+        file.set(s)?;
+    }
+    file.build(&BuildContext::default())?.run(&Default::default())
+}
+
+#[test]
+fn the_shipped_model_labels_every_point_of_a_held_out_drive_far_above_its_clicks() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    let out = dir.path().join("labels.mcap");
+    // Seed 7: the shipped model trained on seeds 300-315.
+    drive_log(&log, 7, 3);
+    let report = replay(&[
+        format!("source.path={}", log.display()),
+        format!("sink.path={}", out.display()),
+        format!("rerun.save={}", dir.path().join("r.rrd").display()),
+    ])
+    .unwrap();
+    assert!(report.error.is_none(), "{:?}", report.error);
+    let eval = evaluate_logs(&out, &log, "/lidarflow/labels", &ClassTable::default()).unwrap();
+    assert_eq!(eval.frames.paired, 3);
+    // Every point gets a class (the merge alone labels about half of them from 20 clicks).
+    assert!(eval.pseudo_labels.coverage > 0.999, "{:?}", eval.pseudo_labels);
+    assert!(eval.semantic.accuracy > 0.8, "accuracy {}", eval.semantic.accuracy);
+    assert!(eval.semantic.miou > 0.4, "mIoU {}", eval.semantic.miou);
+    // The classes most clicked (docs/results.md: the small classes are not learned yet).
+    for class in ["road", "sidewalk", "building", "car"] {
+        assert!(eval.semantic.iou[class] > 0.6, "{class}: {:?}", eval.semantic.iou);
+    }
+}
+
+#[test]
+fn a_missing_model_is_named_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    drive_log(&log, 9, 1);
+    let e = replay(&[
+        format!("source.path={}", log.display()),
+        "segment.model=models/no-such-model".into(),
+    ])
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("models/no-such-model") && e.contains("lidarflow train"),
+        "{e}"
+    );
+}
+
+#[test]
+fn segment_without_geometry_says_what_to_put_before_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    drive_log(&log, 8, 1);
+    let report = replay(&[
+        format!("source.path={}", log.display()),
+        format!("sink.path={}", dir.path().join("o.mcap").display()),
+        format!("rerun.save={}", dir.path().join("r.rrd").display()),
+        "segment.inputs=[\"source\"]".into(),
+    ]);
+    let message = match report {
+        Ok(r) => r.error.map(|e| e.to_string()).unwrap_or_default(),
+        Err(e) => e.to_string(),
+    };
+    assert!(message.contains("geometry"), "{message}");
+}
