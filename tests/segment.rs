@@ -99,3 +99,33 @@ fn segment_without_geometry_says_what_to_put_before_it() {
     };
     assert!(message.contains("geometry"), "{message}");
 }
+
+#[test]
+fn training_on_a_log_without_clicks_names_the_frame_and_the_fix() {
+    use lidarflow::learn::dataset::{load, DataSpec, FrontEnd};
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("no-clicks.mcap");
+    let classes = Arc::new(ClassTable::default());
+    let config = SimConfig {
+        seed: 3,
+        frames: 1,
+        labels: LabelCount::Count(0),
+        ..Default::default()
+    };
+    let mut p = Pipeline::new("simulate");
+    p.source("source", SimSource::new(config, &classes, 0.0));
+    p.sink("sink", "source", DriveLogWriter::create(&log, "/sim", classes).unwrap());
+    p.run(&Default::default()).unwrap();
+    let spec = |resample| DataSpec {
+        logs: vec![log.clone()],
+        stride: 1,
+        resample,
+        seed: 0,
+        full: false,
+    };
+    let e = load(&spec(None), &FrontEnd::default(), |_| {}).unwrap_err().to_string();
+    assert!(e.contains("no-clicks.mcap#0") && e.contains("--labels N"), "{e}");
+    // Resampling from the log's truth gives the frame its clicks.
+    let frames = load(&spec(Some(20)), &FrontEnd::default(), |_| {}).unwrap();
+    assert_eq!(frames[0].weak.len(), 20);
+}
