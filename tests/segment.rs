@@ -16,13 +16,13 @@ use lidarflow::sim::SimConfig;
 use lidarflow::weak_labels::LabelCount;
 use lidarflow::{ClassTable, Pipeline};
 
-/// A drive log of `frames` simulated frames of `seed`, 20 weak labels each.
-fn drive_log(path: &std::path::Path, seed: u64, frames: u64) {
+/// A drive log of `frames` simulated frames of `seed`, `clicks` weak labels each.
+fn drive_log(path: &std::path::Path, seed: u64, frames: u64, clicks: usize) {
     let classes = Arc::new(ClassTable::default());
     let config = SimConfig {
         seed,
         frames,
-        labels: LabelCount::Count(20),
+        labels: LabelCount::Count(clicks),
         ..Default::default()
     };
     let mut p = Pipeline::new("simulate");
@@ -45,7 +45,7 @@ fn the_shipped_model_labels_every_point_of_a_held_out_drive_far_above_its_clicks
     let log = dir.path().join("drive.mcap");
     let out = dir.path().join("labels.mcap");
     // Seed 7: the shipped model trained on seeds 300-315.
-    drive_log(&log, 7, 3);
+    drive_log(&log, 7, 3, 20);
     let report = replay(&[
         format!("source.path={}", log.display()),
         format!("sink.path={}", out.display()),
@@ -69,7 +69,7 @@ fn the_shipped_model_labels_every_point_of_a_held_out_drive_far_above_its_clicks
 fn a_missing_model_is_named_before_anything_runs() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("drive.mcap");
-    drive_log(&log, 9, 1);
+    drive_log(&log, 9, 1, 20);
     let e = replay(&[
         format!("source.path={}", log.display()),
         "segment.model=models/no-such-model".into(),
@@ -86,7 +86,7 @@ fn a_missing_model_is_named_before_anything_runs() {
 fn segment_without_geometry_says_what_to_put_before_it() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("drive.mcap");
-    drive_log(&log, 8, 1);
+    drive_log(&log, 8, 1, 20);
     let report = replay(&[
         format!("source.path={}", log.display()),
         format!("sink.path={}", dir.path().join("o.mcap").display()),
@@ -105,17 +105,7 @@ fn training_on_a_log_without_clicks_names_the_frame_and_the_fix() {
     use lidarflow::learn::dataset::{load, DataSpec, FrontEnd};
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("no-clicks.mcap");
-    let classes = Arc::new(ClassTable::default());
-    let config = SimConfig {
-        seed: 3,
-        frames: 1,
-        labels: LabelCount::Count(0),
-        ..Default::default()
-    };
-    let mut p = Pipeline::new("simulate");
-    p.source("source", SimSource::new(config, &classes, 0.0));
-    p.sink("sink", "source", DriveLogWriter::create(&log, "/sim", classes).unwrap());
-    p.run(&Default::default()).unwrap();
+    drive_log(&log, 3, 1, 0);
     let spec = |resample| DataSpec {
         logs: vec![log.clone()],
         stride: 1,

@@ -9,7 +9,7 @@ Markdown table; with two or more models, also each one's mIoU as a share of the
 first model's (put the fully supervised reference first).
 
     python3 tools/segment_table.py --models models/full models/sim-range-20 \
-        --logs eval/sim-200.mcap eval/sim-201.mcap --work /tmp/segment-table
+        --logs eval/sim-200.mcap eval/sim-201.mcap --work out/segment-table
 """
 
 import argparse
@@ -65,7 +65,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--models", nargs="+", required=True)
     ap.add_argument("--logs", nargs="+", required=True)
-    ap.add_argument("--work", default="/tmp/segment-table")
+    ap.add_argument("--work", default="out/segment-table")
     ap.add_argument("--binary", default="lidarflow")
     ap.add_argument("--replay", default="pipelines/replay.toml")
     args = ap.parse_args()

@@ -13,8 +13,8 @@ use lidarflow::frame::{ClassTable, Frame};
 use lidarflow::geometry::GeometryConfig;
 use lidarflow::learn::cpu_device;
 use lidarflow::learn::dataset::{load, DataSpec, FrontEnd, TrainingFrame};
-use lidarflow::learn::model::{ModelCard, SegmentModel, FORMAT};
-use lidarflow::learn::range_image::{RangeView, Vote};
+use lidarflow::learn::model::{ModelCard, SegmentModel};
+use lidarflow::learn::range_image::RangeView;
 use lidarflow::learn::range_net::RangeNetConfig;
 use lidarflow::learn::train::{cluster_distributions, TrainConfig, Trainer};
 use lidarflow::sim::{SimConfig, Simulator};
@@ -188,16 +188,13 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
 fn fresh_model(classes: &ClassTable, device: &burn::tensor::Device) -> SegmentModel {
     let net = RangeNetConfig::small(classes.len() - 1);
     SegmentModel {
-        card: ModelCard {
-            format: FORMAT.into(),
-            backbone: "range".into(),
-            net: net.clone(),
-            view: RangeView::HDL64,
-            vote: Vote::default(),
-            classes: classes.iter().map(|c| c.name.clone()).collect(),
-            training: serde_json::Value::Null,
-            data: Vec::new(),
-        },
+        card: ModelCard::range(
+            net.clone(),
+            RangeView::HDL64,
+            classes,
+            serde_json::Value::Null,
+            Vec::new(),
+        ),
         net: net.init(device),
         device: device.clone(),
     }

@@ -9,8 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use lidarflow::error::{Error, Result};
 use lidarflow::learn::cpu_device;
 use lidarflow::learn::dataset::{load, log_name, DataSpec, FrontEnd};
-use lidarflow::learn::model::{ModelCard, SegmentModel, FORMAT};
-use lidarflow::learn::range_image::Vote;
+use lidarflow::learn::model::{ModelCard, SegmentModel};
 use lidarflow::learn::train::{StepLosses, TrainConfig, TrainObserver, Trainer};
 use lidarflow::ClassTable;
 
@@ -164,10 +163,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     };
     let started = Instant::now();
     let loading = ProgressBar::new_spinner().with_message("preparing frames");
-    let frames_seen = std::cell::Cell::new(0usize);
+    let mut seen = 0usize;
     let mut frames = load(&spec, &front, |origin| {
-        frames_seen.set(frames_seen.get() + 1);
-        loading.set_message(format!("prepared {} frames ({origin})", frames_seen.get()));
+        seen += 1;
+        loading.set_message(format!("prepared {seen} frames ({origin})"));
         loading.tick();
     })?;
     loading.finish_and_clear();
@@ -229,16 +228,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     training_record["backend"] = args.backend.clone().into();
     training_record["seconds"] = seconds.round().into();
     let model = SegmentModel {
-        card: ModelCard {
-            format: FORMAT.into(),
-            backbone: args.backbone.clone(),
-            net: trainer.net_config(),
-            view: front.view,
-            vote: Vote::default(),
-            classes: classes.iter().map(|c| c.name.clone()).collect(),
-            training: training_record,
-            data: args.data.iter().map(|p| log_name(p)).collect(),
-        },
+        card: ModelCard::range(
+            trainer.net_config(),
+            front.view,
+            &classes,
+            training_record,
+            args.data.iter().map(|p| log_name(p)).collect(),
+        ),
         net: trainer.net,
         device,
     };

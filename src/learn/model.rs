@@ -68,6 +68,29 @@ pub fn card_path(dir: &Path) -> PathBuf {
     dir.join("model.json")
 }
 
+impl ModelCard {
+    /// The card of a `range` model of shape `net` over `view` for `classes`,
+    /// with the default vote.
+    pub fn range(
+        net: RangeNetConfig,
+        view: RangeView,
+        classes: &ClassTable,
+        training: serde_json::Value,
+        data: Vec<String>,
+    ) -> Self {
+        Self {
+            format: FORMAT.into(),
+            backbone: "range".into(),
+            net,
+            view,
+            vote: Vote::default(),
+            classes: classes.iter().map(|c| c.name.clone()).collect(),
+            training,
+            data,
+        }
+    }
+}
+
 impl SegmentModel {
     /// Save to `dir` (created if needed): `model.bpk` and `model.json`.
     pub fn save(&self, dir: &Path) -> Result<()> {

@@ -134,6 +134,14 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The network this config trains for `classes` network classes.
+    pub fn net(&self, classes: usize) -> RangeNetConfig {
+        RangeNetConfig {
+            widths: self.widths.clone(),
+            ..RangeNetConfig::small(classes)
+        }
+    }
+
     /// The learning rate at `fraction` of the run.
     pub fn lr_at(&self, fraction: f64) -> f64 {
         let decays = self.decay_at.iter().filter(|&&f| fraction >= f).count();
@@ -204,11 +212,7 @@ impl Trainer {
     pub fn new(config: TrainConfig, classes: &ClassTable, device: &Device) -> Self {
         device.seed(config.seed);
         let train_device = device.clone().autodiff();
-        let net_config = RangeNetConfig {
-            widths: config.widths.clone(),
-            ..RangeNetConfig::small(classes.len() - 1)
-        };
-        let net = net_config.init(&train_device);
+        let net = config.net(classes.len() - 1).init(&train_device);
         Self {
             rng: Rng::new(config.seed, 0x7ea1),
             config,
@@ -254,10 +258,7 @@ impl Trainer {
 
     /// The network's shape.
     pub fn net_config(&self) -> RangeNetConfig {
-        RangeNetConfig {
-            widths: self.config.widths.clone(),
-            ..RangeNetConfig::small(self.classes)
-        }
+        self.config.net(self.classes)
     }
 
     /// Steps taken.
@@ -751,8 +752,7 @@ mod tests {
     #[test]
     fn a_checkpoint_saves_and_loads_to_identical_outputs() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
-        use crate::learn::model::{ModelCard, SegmentModel, FORMAT};
-        use crate::learn::range_image::Vote;
+        use crate::learn::model::{ModelCard, SegmentModel};
         let frame = tiny_frame();
         let mut trainer = Trainer::new(tiny_config(), &classes(), &Device::flex());
         for _ in 0..3 {
@@ -760,16 +760,13 @@ mod tests {
         }
         let table = classes();
         let model = SegmentModel {
-            card: ModelCard {
-                format: FORMAT.into(),
-                backbone: "range".into(),
-                net: trainer.net_config(),
-                view: frame.image.view,
-                vote: Vote::default(),
-                classes: table.iter().map(|c| c.name.clone()).collect(),
-                training: serde_json::to_value(&trainer.config).unwrap(),
-                data: vec!["tiny".into()],
-            },
+            card: ModelCard::range(
+                trainer.net_config(),
+                frame.image.view,
+                &table,
+                serde_json::to_value(&trainer.config).unwrap(),
+                vec!["tiny".into()],
+            ),
             net: trainer.net.valid(),
             device: Device::flex(),
         };
