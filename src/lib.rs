@@ -10,7 +10,8 @@
 //! 2. the library, plain data in and out, knowing nothing of pipelines:
 //!    [`geometry`] (octree, k-NN graph, normals, curvature), [`cluster`]
 //!    (region expansion, pseudo labels, cluster statistics), [`merge`] (clusters
-//!    into segments), [`learn`] (the network: training and inference), [`eval`]
+//!    into segments), [`learn`] (the network: training and inference), [`detect`]
+//!    (instances and 3D boxes), [`eval`]
 //!    (purity, pseudo-label quality, confusion, IoU), [`sim`] (the simulated
 //!    drive), [`weak_labels`] and [`rng`], the formats in [`io`] (MCAP and the
 //!    messages in it), the data-set converters in [`convert`], and [`dist`]
@@ -25,6 +26,7 @@
 
 pub mod cluster;
 pub mod convert;
+pub mod detect;
 pub mod dist;
 pub mod error;
 pub mod eval;
@@ -43,3 +45,16 @@ pub mod weak_labels;
 pub use error::{ConfigError, Error, Result};
 pub use frame::{ClassTable, Frame, PointCloud};
 pub use runtime::{Operator, Pipeline, RunOptions, RunReport, Sink, Source, SourceLosses, StopHandle};
+
+#[cfg(test)]
+mod build_tests {
+    #[test]
+    fn arithmetic_overflow_panics_in_the_build_the_tests_use() {
+        let max = std::hint::black_box(u32::MAX);
+        let wrapped = std::panic::catch_unwind(|| max + std::hint::black_box(1));
+        assert!(
+            wrapped.is_err(),
+            "overflow checks are off: [profile.release.package.lidarflow]"
+        );
+    }
+}

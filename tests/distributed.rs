@@ -336,6 +336,60 @@ fn a_collector_stopped_mid_run_and_started_again_resumes_where_it_stopped() {
     assert_same_as_single_process(&both, dir.path());
 }
 
+/// (topic, log time, data) of every message up to where the file ends or is
+/// damaged: the file of a killed process has no summary, and may end mid-chunk.
+fn messages_written(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map_while(|m| m.ok())
+        .map(|m| (m.channel.topic.clone(), m.log_time, m.data.into_owned()))
+        .collect()
+}
+
+#[test]
+fn a_collector_killed_mid_run_loses_no_frame_it_confirmed() {
+    let _one = one_job();
+    let dir = tempfile::tempdir().unwrap();
+    let (first, second) = (dir.path().join("first.mcap"), dir.path().join("second.mcap"));
+    let mut job = Job::start("sigkill");
+    job.collector("collector-1", &first);
+    job.worker("worker");
+    // As in the Ctrl-C test: an 8th hand-out means the first collector confirmed two frames.
+    job.nth_assignment(8);
+    // SIGKILL: no summary, no footer, frames still queued inside the process are gone.
+    job.procs.get("collector-1").kill().unwrap();
+    job.procs.get("collector-1").wait().unwrap();
+    job.collector("collector-2", &second);
+    job.wait("collector-2");
+    job.wait("source");
+    job.wait("worker");
+
+    let log_text = job.log_text();
+    let (a, b) = (messages_written(&first), messages_written(&second));
+    assert!(
+        !a.is_empty(),
+        "the killed collector's file holds what it confirmed:\n{log_text}"
+    );
+    // What the killed collector wrote is still readable, by lidarflow inspect too.
+    let inspect = Command::new(env!("CARGO_BIN_EXE_lidarflow"))
+        .arg("inspect")
+        .arg(&first)
+        .output()
+        .unwrap();
+    assert!(inspect.status.success(), "{}", String::from_utf8_lossy(&inspect.stderr));
+    assert!(String::from_utf8_lossy(&inspect.stdout).contains("/lidarflow/labels"));
+    // A frame written in the instant between its flush and its confirmation is in
+    // both files; the second collector's copy is then its first, in order.
+    let repeated = b.iter().take_while(|m| a.contains(m)).count();
+    assert!(
+        b[repeated..].iter().all(|m| !a.contains(m)),
+        "repeats only where the files meet"
+    );
+    let both: Vec<_> = a.into_iter().chain(b.into_iter().skip(repeated)).collect();
+    assert_same_as_single_process(&both, dir.path());
+}
+
 #[test]
 fn results_that_do_not_decode_are_dropped_and_the_job_completes() {
     let _one = one_job();

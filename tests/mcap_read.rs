@@ -1,7 +1,7 @@
 //! Decoding MCAP logs written by the ecosystem's own Python writers
 //! (`tests/python/make_fixtures.py`), checked against the values they wrote.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use lidarflow::frame::Ecosystem;
 use lidarflow::io::mcap_reader::{McapReader, ReadOptions};
@@ -199,5 +199,116 @@ fn looping_replays_the_file_with_increasing_sequence_numbers() {
         seqs,
         vec![(0, 1), (1, 1), (2, 0), (3, 0), (4, 0)],
         "passthrough only on the first pass"
+    );
+}
+
+/// Rewrite `input` to `output` message by message: `shift` gives a message's
+/// new log time (its header stamp stays), `None` leaves the message out.
+fn rewrite(input: &Path, output: &Path, shift: impl Fn(&mcap::Message<'_>, usize) -> Option<u64>) {
+    let bytes = std::fs::read(input).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(output).unwrap())).unwrap();
+    let mut channels = std::collections::HashMap::new();
+    let mut seen = std::collections::HashMap::<String, usize>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let nth = seen.entry(m.channel.topic.clone()).or_default();
+        let Some(log_time) = shift(&m, *nth) else {
+            *nth += 1;
+            continue;
+        };
+        *nth += 1;
+        let id = *channels.entry(m.channel.id).or_insert_with(|| {
+            let schema = m
+                .channel
+                .schema
+                .as_ref()
+                .map_or(0, |s| w.add_schema(&s.name, &s.encoding, &s.data).unwrap());
+            w.add_channel(
+                schema,
+                &m.channel.topic,
+                &m.channel.message_encoding,
+                &m.channel.metadata,
+            )
+            .unwrap()
+        });
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: m.sequence,
+            log_time,
+            publish_time: m.publish_time,
+        };
+        w.write_to_known_channel(&header, &m.data).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// Three small frames 100 ms apart, each with truth and two weak labels, as a drive log.
+fn small_drive_log(path: &Path) {
+    use lidarflow::frame::{GroundTruth, WeakLabel};
+    use lidarflow::io::drive_log::DriveLogWriter;
+    let mut w = DriveLogWriter::create(path, "/sim", std::sync::Arc::new(lidarflow::ClassTable::default())).unwrap();
+    for seq in 0..3u64 {
+        let mut cloud = lidarflow::PointCloud::default();
+        for i in 0..4 {
+            cloud.push(i as f32 + seq as f32, 1.0, 0.5, 0.25);
+        }
+        let mut frame = Frame::new(seq, 1_000_000_000 + seq * 100_000_000, "velodyne", cloud);
+        frame.log_time_ns = frame.stamp_ns;
+        frame.truth = Some(GroundTruth {
+            semantic: Some(vec![9, 9, 10 + seq as u16, 11]),
+            instance: Some(vec![0; 4]),
+            ..Default::default()
+        });
+        frame.weak_labels = vec![WeakLabel { point: 0, class: 9 }, WeakLabel { point: 3, class: 11 }];
+        w.write(&frame).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn truth_recorded_a_few_microseconds_after_its_cloud_still_belongs_to_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (log, late) = (dir.path().join("log.mcap"), dir.path().join("late.mcap"));
+    small_drive_log(&log);
+    // Truth and weak labels logged 3 µs after their cloud (their stamps are the cloud's), and
+    // the second cloud missing altogether: its truth matches no cloud.
+    rewrite(&log, &late, |m, nth| {
+        let truth = m.channel.topic.contains("/truth/") || m.channel.topic.ends_with("/weak_labels");
+        match m.channel.topic.as_str() {
+            "/sim/velo/pointcloud" if nth == 1 => None,
+            _ if truth => Some(m.log_time + 3_000),
+            _ => Some(m.log_time),
+        }
+    });
+    let mut reader = McapReader::open(&late, ReadOptions::default()).unwrap();
+    let mut frames = Vec::new();
+    while let Some(f) = reader.next_frame().unwrap() {
+        frames.push(f);
+    }
+    assert_eq!(frames.len(), 2);
+    for (f, third) in frames.iter().zip([10u16, 12]) {
+        let truth = f.truth.as_ref().expect("truth attached despite the 3 µs");
+        assert_eq!(
+            truth.semantic.as_deref(),
+            Some(&[9, 9, third, 11][..]),
+            "frame at {}",
+            f.stamp_ns
+        );
+        assert_eq!(f.weak_labels.len(), 2);
+    }
+    let unmatched = reader.unmatched();
+    assert_eq!(unmatched.get("/sim/truth/labels"), Some(&1), "{unmatched:?}");
+    assert_eq!(unmatched.get("/sim/weak_labels"), Some(&1), "{unmatched:?}");
+
+    // Header stamps decide where both carry one: a tolerance of 1 µs still matches.
+    let strict = ReadOptions {
+        match_tolerance_ns: 1_000,
+        ..ReadOptions::default()
+    };
+    let mut reader = McapReader::open(&late, strict).unwrap();
+    let first = reader.next_frame().unwrap().unwrap();
+    assert!(
+        first.truth.is_some(),
+        "matched by its header stamp, which equals the cloud's"
     );
 }

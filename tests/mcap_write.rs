@@ -164,6 +164,18 @@ fn labels_and_boxes_decode_to_exact_values_in_both_encodings() {
         assert_eq!(read.layout.kept, frame.layout.kept);
         assert_eq!(read.annotations.segment, frame.annotations.segment);
         assert_eq!(read.annotations.cluster, frame.annotations.cluster);
+        // The boxes come back too (what `lidarflow eval` scores), in either encoding.
+        assert_eq!(read.annotations.boxes.len(), 2, "{labels_schema}");
+        for (got, want) in read.annotations.boxes.iter().zip(&frame.annotations.boxes) {
+            assert_eq!(
+                (got.class, got.instance, got.center, got.size),
+                (want.class, want.instance, want.center, want.size)
+            );
+            assert!(
+                (got.score - want.score).abs() < 1e-6 && (got.yaw - want.yaw).abs() < 1e-5,
+                "{got:?}"
+            );
+        }
 
         if !python_ready() {
             continue;

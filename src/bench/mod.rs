@@ -1,6 +1,7 @@
 //! Benchmarks run by `lidarflow bench`: each measures lidarflow against a peer
 //! in the same run and reports the ratio.
 
+pub mod detect;
 #[cfg(feature = "zenoh")]
 pub mod distributed;
 pub mod expand;

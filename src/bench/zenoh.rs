@@ -1,7 +1,9 @@
 //! One Zenoh hop for a 125k-point cloud between two sessions on loopback:
 //! encode (PointCloud2 CDR), put, receive, decode; against the same payload
 //! moved without encoding or decoding, in the same run; and the processed
-//! frame as it crosses an edge between processes (`lidarflow.EdgeFrame`).
+//! frame as it crosses an edge between processes (`lidarflow.EdgeFrame`). The
+//! peer, the Python `eclipse-zenoh` package moving the same payload sizes
+//! (`tests/python/zenoh_hop.py`), runs in the same call.
 
 use std::time::{Duration, Instant};
 
@@ -15,12 +17,45 @@ use lidarflow::frame::Frame;
 use lidarflow::io::cloud::CloudFormat;
 use lidarflow::io::labelled::encode_labels;
 use lidarflow::io::packed::LABELLED_POINT_STEP;
-use lidarflow::io::zenoh_session::open_session;
+use lidarflow::io::zenoh_session::open_session_shm;
 
 /// A peer session on loopback, listening on and/or connecting to `port`.
-fn session(listen: Option<u16>, connect: Option<u16>) -> Result<zenoh::Session> {
+fn session(listen: Option<u16>, connect: Option<u16>, shm: bool) -> Result<zenoh::Session> {
     let endpoint = |p: Option<u16>| p.map(|p| format!("tcp/127.0.0.1:{p}")).into_iter().collect::<Vec<_>>();
-    open_session("peer", &endpoint(connect), &endpoint(listen), false)
+    open_session_shm("peer", &endpoint(connect), &endpoint(listen), false, shm)
+}
+
+/// The Python peer's p50 and p99 (ms) for each payload size, or why it did not run.
+fn python_peer(sizes: &[usize], runs: usize, shm: bool) -> std::result::Result<Vec<(f64, f64)>, String> {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/zenoh_hop.py");
+    let sizes_arg = sizes.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
+    let mut cmd = std::process::Command::new("python3");
+    cmd.arg(&script)
+        .args(["--sizes", &sizes_arg, "--runs", &runs.to_string()]);
+    if !shm {
+        cmd.arg("--no-shm");
+    }
+    let out = cmd.output().map_err(|e| format!("cannot run python3: {e}"))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(format!(
+            "{} failed: {}",
+            script.display(),
+            err.lines().last().unwrap_or("no output")
+        ));
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("{}: unreadable output: {e}", script.display()))?;
+    sizes
+        .iter()
+        .map(|size| {
+            let row = &v[size.to_string()];
+            match (row[0].as_f64(), row[1].as_f64()) {
+                (Some(p50), Some(p99)) => Ok((p50, p99)),
+                _ => Err(format!("{}: no figure for {size} bytes", script.display())),
+            }
+        })
+        .collect()
 }
 
 /// p50 and p99 one-way latency (ms) of `runs` messages; `decode` runs on the receiver.
@@ -77,18 +112,19 @@ fn hop(
     Ok((median(times), p99, points))
 }
 
-/// Run the benchmark; returns the report text.
-pub fn run(frame: Frame, runs: usize) -> Result<String> {
+/// Run the benchmark with Zenoh's shared memory on or off; returns the report text.
+pub fn run(frame: Frame, runs: usize, shm: bool) -> Result<String> {
     let port = super::free_loopback_port()?;
-    let a = session(Some(port), None)?;
-    let b = session(None, Some(port))?;
+    let a = session(Some(port), None, shm)?;
+    let b = session(None, Some(port), shm)?;
     let n = frame.len();
     let mut encoded = Vec::new();
     encode_labels(&frame, true, &mut encoded);
     let bytes = encoded.len();
-    // The peer: the same bytes, shared (no copy per message), not decoded.
-    let raw = zenoh::bytes::ZBytes::from(encoded.clone());
-    let (raw50, raw99, _) = hop(&a, &b, "lidarflow-bench/raw", runs, &|| raw.clone(), |d| d.len())?;
+    // The same bytes, not encoded or decoded; a fresh copy per message, as the Python peer makes.
+    let (raw50, raw99, _) = hop(&a, &b, "lidarflow-bench/raw", runs, &|| encoded.clone().into(), |d| {
+        d.len()
+    })?;
     let (full50, full99, points) = hop(
         &a,
         &b,
@@ -124,17 +160,40 @@ pub fn run(frame: Frame, runs: usize) -> Result<String> {
     if edge_points != n {
         return Err(Error::msg(format!("decoded {edge_points} edge-frame points, sent {n}")));
     }
+    let peer = match python_peer(&[bytes, edge_bytes], runs, shm) {
+        Ok(rows) => format!(
+            "{:<48} {:>8.3} {:>8.3}\n{:<48} {:>8.3} {:>8.3}\n\
+             ratio, payload only: lidarflow {:.2}x the Python peer's p50\n",
+            format!("peer, Python eclipse-zenoh: {:.2} MB payload", bytes as f64 / 1e6),
+            rows[0].0,
+            rows[0].1,
+            format!("peer, Python eclipse-zenoh: {:.2} MB payload", edge_bytes as f64 / 1e6),
+            rows[1].0,
+            rows[1].1,
+            raw50 / rows[0].0,
+        ),
+        Err(why) => format!("peer, Python eclipse-zenoh: not run ({why}; pip install eclipse-zenoh)\n"),
+    };
+    let transport = if shm {
+        format!(
+            "large payloads through shared memory, a {} MiB pool",
+            lidarflow::io::zenoh_session::SHM_POOL_BYTES >> 20
+        )
+    } else {
+        "shared memory off: every payload through the socket".to_string()
+    };
     Ok(format!(
-        "zenoh: one hop between two peer sessions linked over tcp/127.0.0.1 (payloads through shared memory, as in the Python package), {runs} messages, labelled cloud of {n} points ({:.2} MB, {} B/point)\n\
+        "zenoh: one hop between two peer sessions linked over tcp/127.0.0.1 ({transport}), {runs} messages, labelled cloud of {n} points ({:.2} MB, {} B/point)\n\
          {:<48} {:>8} {:>8}\n\
          {:<48} {:>8.3} {:>8.3}\n\
          {:<48} {:>8.3} {:>8.3}\n\
          {:<48} {:>8.3} {:>8.3}\n\
+         {peer}\
          encode + decode add {:.3} ms to the labelled cloud; goal: one hop under 1 ms\n",
         bytes as f64 / 1e6,
         LABELLED_POINT_STEP,
         "", "p50 ms", "p99 ms",
-        "payload only (peer: no encoding)", raw50, raw99,
+        "payload only (a copy per message, no encoding)", raw50, raw99,
         "encode PointCloud2 + put + receive + decode", full50, full99,
         format!("edge frame, processed ({:.2} MB): encode..decode", edge_bytes as f64 / 1e6), edge50, edge99,
         full50 - raw50,

@@ -146,6 +146,9 @@ enum BenchCommand {
         /// Messages measured.
         #[arg(long, default_value_t = 200)]
         runs: usize,
+        /// Zenoh's shared memory off on both sides (and in the Python peer): every payload through the socket.
+        #[arg(long)]
+        no_shm: bool,
     },
     /// Frames/s of the distributed pipeline (1 source, N workers, 1 collector as
     /// processes on loopback) against the same stages in one process.
@@ -192,6 +195,13 @@ enum BenchCommand {
         /// KITTI velodyne .bin sweeps.
         #[arg(long, value_name = "FILE")]
         kitti: Vec<PathBuf>,
+    },
+    /// Instances and fitted boxes: ms per frame and box AP on held-out simulated
+    /// drives, against the axis-aligned fit.
+    Detect {
+        /// Simulated frames.
+        #[arg(long, default_value_t = 20)]
+        frames: usize,
     },
     /// Segmentation network: inference ms per frame on the Flex and NdArray
     /// backends (image, network, labels to points) and training steps per second.
@@ -375,13 +385,13 @@ fn execute(command: Command) -> Result<ExitCode> {
         }
         Command::Bench { what } => match what {
             #[cfg(feature = "zenoh")]
-            BenchCommand::Zenoh { kitti, runs } => {
+            BenchCommand::Zenoh { kitti, runs, no_shm } => {
                 let cloud = match kitti {
                     Some(p) => lidarflow::convert::kitti::read_velodyne(&p)?,
                     None => lidarflow::ops::synthetic_cloud(125_635, 7),
                 };
                 let frame = lidarflow::Frame::new(0, 0, "velo_link", cloud);
-                print!("{}", bench::zenoh::run(frame, runs.max(1))?);
+                print!("{}", bench::zenoh::run(frame, runs.max(1), !no_shm)?);
                 Ok(ExitCode::SUCCESS)
             }
             #[cfg(feature = "zenoh")]
@@ -400,6 +410,10 @@ fn execute(command: Command) -> Result<ExitCode> {
             }
             BenchCommand::Expand { frames, labels, grid } => {
                 print!("{}", bench::expand::run(frames.max(1), labels, grid)?);
+                Ok(ExitCode::SUCCESS)
+            }
+            BenchCommand::Detect { frames } => {
+                print!("{}", bench::detect::run(frames.max(1))?);
                 Ok(ExitCode::SUCCESS)
             }
             BenchCommand::Merge {

@@ -3,7 +3,7 @@
 //! and has frames processed again when the worker holding them dies or when
 //! one is overdue.
 
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -15,7 +15,7 @@ use super::codec;
 use super::{payload_text, worker_id_of, Keys, Status};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
-use crate::runtime::{Source, StopHandle};
+use crate::runtime::{Source, StopHandle, WriteReceipts};
 
 /// How often the dispatcher's status is asked for while results are awaited.
 const STATUS_EVERY: Duration = Duration::from_millis(250);
@@ -55,6 +55,35 @@ impl Ledger {
     }
 }
 
+/// The watermark, advanced once the collector's sinks have written a frame
+/// (and synced it to their files), never when it is merely handed on: a
+/// collector killed with frames still queued leaves them to the next one.
+struct Watermark {
+    /// (sequence number, watermark once it is written) of frames handed on, oldest first.
+    emitted: Mutex<VecDeque<(u64, u64)>>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    /// The collector's presence and its session outlive the source: they last
+    /// until the sinks have written the last frame and it is confirmed.
+    _token: zenoh::liveliness::LivelinessToken,
+    _session: zenoh::Session,
+}
+
+impl WriteReceipts for Watermark {
+    fn written_below(&self, seq: u64) {
+        let mut emitted = self.emitted.lock().unwrap_or_else(|p| p.into_inner());
+        let mut watermark = None;
+        while emitted.front().is_some_and(|(s, _)| *s < seq) {
+            watermark = emitted.pop_front().map(|(_, w)| w);
+        }
+        drop(emitted);
+        if let Some(w) = watermark {
+            if let Err(e) = self.publisher.put(w.to_string()).wait() {
+                tracing::warn!("collector: cannot publish the watermark: {e}");
+            }
+        }
+    }
+}
+
 /// Options of [`Collector`].
 #[derive(Debug, Clone, Copy)]
 pub struct CollectorOptions {
@@ -76,9 +105,8 @@ pub struct Collector {
         zenoh::pubsub::Subscriber<()>,
         zenoh::pubsub::Subscriber<()>,
         zenoh::pubsub::Subscriber<()>,
-        zenoh::liveliness::LivelinessToken,
     ),
-    written: zenoh::pubsub::Publisher<'static>,
+    watermark: Arc<Watermark>,
     ready: BTreeMap<u64, Frame>,
     next: u64,
     total: Option<u64>,
@@ -157,14 +185,20 @@ impl Collector {
             .declare_token(keys.collector())
             .wait()
             .map_err(|e| declare_err(&keys.collector(), e))?;
+        let watermark = Arc::new(Watermark {
+            emitted: Mutex::new(VecDeque::new()),
+            publisher: written,
+            _token: token,
+            _session: session.clone(),
+        });
         Ok(Self {
             session,
             keys,
             options,
             ledger,
             results,
-            _declarations: (results_sub, assigned_sub, workers_sub, token),
-            written,
+            _declarations: (results_sub, assigned_sub, workers_sub),
+            watermark,
             ready: BTreeMap::new(),
             next: 0,
             total: None,
@@ -299,9 +333,9 @@ impl Source for Collector {
                 self.next += 1;
                 self.emitted += 1;
                 self.last_progress = Instant::now();
-                if let Err(e) = self.written.put(self.next.to_string()).wait() {
-                    tracing::warn!("collector: cannot publish the watermark: {e}");
-                }
+                let mut emitted = self.watermark.emitted.lock().unwrap_or_else(|p| p.into_inner());
+                emitted.push_back((frame.seq, self.next));
+                drop(emitted);
                 return Ok(Some(Frame {
                     edge_ticket: None,
                     ..frame
@@ -319,6 +353,10 @@ impl Source for Collector {
                 self.take_result(&bytes);
             }
         }
+    }
+
+    fn write_receipts(&self) -> Option<Arc<dyn WriteReceipts>> {
+        Some(self.watermark.clone())
     }
 
     fn finish(&mut self) -> Result<()> {

@@ -71,6 +71,9 @@ struct Shared {
     changed: Condvar,
     keys: Keys,
     session: zenoh::Session,
+    /// Replies and puts sent from inside a Zenoh callback (tests only; must stay 0).
+    #[cfg(test)]
+    sent_from_callbacks: std::sync::atomic::AtomicU64,
 }
 
 enum Answer {
@@ -112,6 +115,7 @@ impl Shared {
     }
 
     fn answer(&self, answer: Answer) {
+        self.sent_reply();
         let work = self.keys.work();
         let sent = match answer {
             Answer::Frame { query, ticket, payload } => {
@@ -180,8 +184,81 @@ impl Shared {
     }
 }
 
-/// What one of the dispatcher's queryables does with a query.
-type QueryHandler = Box<dyn Fn(&Shared, Query) + Send + Sync>;
+/// What a Zenoh callback hands to the dispatcher's own thread. Callbacks run
+/// on Zenoh's receive threads, so they only enqueue: replies of ~9 MB and
+/// puts sent from there would hold up every other message of the session.
+enum Event {
+    /// A worker asks for work.
+    Work(Query),
+    /// The collector asks for tickets again.
+    Redo(Query),
+    /// The collector asks for the status.
+    Status(Query),
+    /// The collector's watermark.
+    Written(u64),
+    /// The collector's token appeared (true) or went away.
+    Collector(bool),
+}
+
+impl Shared {
+    /// Act on one event from a callback, on the dispatcher's thread.
+    fn handle(&self, event: Event) {
+        match event {
+            Event::Work(query) => self.lock().waiting.push_back((query, Instant::now())),
+            Event::Redo(query) => {
+                let text = query.payload().map(payload_text).unwrap_or_default();
+                let tickets = parse_tickets(&text);
+                let queued = self.requeue(&tickets);
+                tracing::info!("dispatcher: collector asked again for tickets {tickets:?}; {queued} queued");
+                self.sent_reply();
+                let _ = query.reply(self.keys.redo(), queued.to_string()).wait();
+            }
+            Event::Status(query) => {
+                let json = serde_json::to_string(&self.status()).expect("status serialises");
+                self.sent_reply();
+                let _ = query
+                    .reply(self.keys.status(), json)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .wait();
+            }
+            Event::Written(watermark) => self.mark_written(watermark),
+            Event::Collector(present) => {
+                let mut s = self.lock();
+                s.collector_absent_since = (!present).then(Instant::now);
+                if present {
+                    tracing::info!("dispatcher: collector present");
+                } else if !s.all_written() {
+                    tracing::warn!("dispatcher: collector gone; holding work until one is back");
+                }
+                drop(s);
+                self.changed.notify_all();
+            }
+        }
+    }
+
+    /// Where replies and puts are sent from; the tests check it is never a Zenoh callback.
+    fn sent_reply(&self) {
+        #[cfg(test)]
+        if IN_CALLBACK.with(std::cell::Cell::get) {
+            self.sent_from_callbacks.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Set while a Zenoh callback of the dispatcher runs (tests only).
+    static IN_CALLBACK: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Run a callback's body, marked as such for the tests.
+fn in_callback(f: impl FnOnce()) {
+    #[cfg(test)]
+    IN_CALLBACK.with(|c| c.set(true));
+    f();
+    #[cfg(test)]
+    IN_CALLBACK.with(|c| c.set(false));
+}
 
 /// Options of [`WorkQueue`].
 #[derive(Debug, Clone, Copy)]
@@ -224,84 +301,67 @@ impl WorkQueue {
             changed: Condvar::new(),
             keys: keys.clone(),
             session: session.clone(),
+            #[cfg(test)]
+            sent_from_callbacks: Default::default(),
         });
-        let queryable = |key: String, on_query: QueryHandler| {
-            let shared = shared.clone();
+        // Unbounded: at most one query per worker and a few control messages wait here.
+        let (events, inbox) = crossbeam_channel::unbounded::<Event>();
+        let queryable = |key: String, event: fn(Query) -> Event| {
+            let events = events.clone();
             session
                 .declare_queryable(&key)
-                .callback(move |query| on_query(&shared, query))
+                .callback(move |query| {
+                    in_callback(|| {
+                        let _ = events.send(event(query));
+                    })
+                })
                 .wait()
                 .map_err(|e| declare_err(&key, e))
         };
-        let work = queryable(
-            keys.work(),
-            Box::new(|shared, query| {
-                shared.lock().waiting.push_back((query, Instant::now()));
-                shared.serve();
-            }),
-        )?;
-        let redo = queryable(
-            keys.redo(),
-            Box::new(|shared, query| {
-                let text = query.payload().map(payload_text).unwrap_or_default();
-                let tickets = parse_tickets(&text);
-                let queued = shared.requeue(&tickets);
-                tracing::info!("dispatcher: collector asked again for tickets {tickets:?}; {queued} queued");
-                let _ = query.reply(shared.keys.redo(), queued.to_string()).wait();
-                shared.serve();
-            }),
-        )?;
-        let status = queryable(
-            keys.status(),
-            Box::new(|shared, query| {
-                let json = serde_json::to_string(&shared.status()).expect("status serialises");
-                let _ = query
-                    .reply(shared.keys.status(), json)
-                    .encoding(Encoding::APPLICATION_JSON)
-                    .wait();
-            }),
-        )?;
-        let on_written = shared.clone();
+        let work = queryable(keys.work(), Event::Work)?;
+        let redo = queryable(keys.redo(), Event::Redo)?;
+        let status = queryable(keys.status(), Event::Status)?;
+        let on_written = events.clone();
         let written = session
             .declare_subscriber(keys.written())
             .callback(move |sample| {
-                let text = payload_text(sample.payload());
-                if let Ok(watermark) = text.trim().parse() {
-                    on_written.mark_written(watermark);
-                    on_written.serve();
-                }
+                in_callback(|| {
+                    if let Ok(watermark) = payload_text(sample.payload()).trim().parse() {
+                        let _ = on_written.send(Event::Written(watermark));
+                    }
+                })
             })
             .wait()
             .map_err(|e| declare_err(&keys.written(), e))?;
-        let on_collector = shared.clone();
+        let on_collector = events;
         let collector = session
             .liveliness()
             .declare_subscriber(keys.collector())
             .history(true)
             .callback(move |sample| {
-                let present = sample.kind() == SampleKind::Put;
-                let mut s = on_collector.lock();
-                s.collector_absent_since = (!present).then(Instant::now);
-                if present {
-                    tracing::info!("dispatcher: collector present");
-                } else if !s.all_written() {
-                    tracing::warn!("dispatcher: collector gone; holding work until one is back");
-                }
-                drop(s);
-                on_collector.serve();
+                in_callback(|| {
+                    let _ = on_collector.send(Event::Collector(sample.kind() == SampleKind::Put));
+                })
             })
             .wait()
             .map_err(|e| declare_err(&keys.collector(), e))?;
 
+        // The dispatcher's own thread: events from the callbacks, then replies to
+        // held queries; it also looks at held queries every tick.
         let ticker_stop = Arc::new(AtomicBool::new(false));
         let ticker = {
             let shared = shared.clone();
             let stop = ticker_stop.clone();
             std::thread::Builder::new()
-                .name("dispatcher-tick".into())
+                .name("dispatcher".into())
                 .spawn(move || {
                     while !stop.load(Ordering::Relaxed) {
-                        std::thread::sleep(TICK);
+                        if let Ok(event) = inbox.recv_timeout(TICK) {
+                            shared.handle(event);
+                            while let Ok(event) = inbox.try_recv() {
+                                shared.handle(event);
+                            }
+                        }
                         shared.serve();
                     }
                 })
@@ -397,5 +457,61 @@ impl Sink for WorkQueue {
         let (_, handed_out, requeued) = self.counts();
         tracing::info!("dispatcher: {total} frames, {handed_out} hand-outs, {requeued} queued again after a loss");
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::zenoh_session::open_session;
+    use crate::PointCloud;
+
+    #[test]
+    fn replies_are_sent_from_our_thread_never_from_a_zenoh_callback() {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let endpoint = vec![format!("tcp/127.0.0.1:{port}")];
+        let keys = Keys::new(&format!("lidarflow-test/{}/dispatch", std::process::id()));
+        let here = open_session("peer", &[], &endpoint, false).unwrap();
+        let options = WorkQueueOptions {
+            window: 4,
+            drain_timeout: Duration::from_secs(1),
+            encode: EncodeOptions::default(),
+        };
+        let mut queue = WorkQueue::open(here, keys.clone(), options).unwrap();
+        let peer = open_session("peer", &endpoint, &[], false).unwrap();
+        let _collector = peer.liveliness().declare_token(keys.collector()).wait().unwrap();
+        let mut cloud = PointCloud::default();
+        cloud.push(1.0, 2.0, 3.0, 0.5);
+        queue.write(&Frame::new(0, 7, "lidar", cloud)).unwrap();
+
+        // The first answer may come before the peers meet, or say `idle` before the
+        // collector's token is seen: ask until a real one arrives.
+        let ask = |selector: String| {
+            for _ in 0..50 {
+                let replies = peer.get(&selector).timeout(Duration::from_secs(2)).wait().unwrap();
+                if let Ok(Ok(sample)) = replies.recv().map(|r| r.into_result()) {
+                    let bytes = sample.payload().to_bytes().into_owned();
+                    if bytes != b"idle" {
+                        return bytes;
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            panic!("no answer on {selector}");
+        };
+        let frame = ask(format!("{}?worker=w1", keys.work()));
+        let decoded = codec::decode(&frame).expect("the frame handed out");
+        assert_eq!((decoded.edge_ticket, decoded.points.x.clone()), (Some(0), vec![1.0]));
+        let status: Status = serde_json::from_slice(&ask(keys.status())).unwrap();
+        assert_eq!((status.tickets, status.written), (1, 0));
+        assert_eq!(
+            queue.shared.sent_from_callbacks.load(Ordering::Relaxed),
+            0,
+            "a reply was sent from inside a Zenoh callback"
+        );
     }
 }

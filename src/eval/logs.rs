@@ -10,6 +10,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::boxes::{average_precision, recall, BoxFrame, Overlap};
 use super::instances::{masks_from_ids, mean_ap, InstanceMask};
 use super::{purity, Confusion};
 use crate::error::{Error, Result};
@@ -80,6 +81,31 @@ pub struct Instances {
     pub truth: usize,
 }
 
+/// Box figures of one class.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct ClassBoxes {
+    /// The class's KITTI IoU threshold (car 0.7, pedestrian and cyclist 0.5, others 0.5).
+    pub kitti_threshold: f64,
+    /// Bird's-eye AP at the KITTI threshold (R40).
+    pub bev_ap_kitti: Option<f64>,
+    /// 3D AP at the KITTI threshold.
+    pub ap3d_kitti: Option<f64>,
+    /// Bird's-eye AP at IoU 0.5.
+    pub bev_ap50: Option<f64>,
+    /// Bird's-eye AP at IoU 0.25.
+    pub bev_ap25: Option<f64>,
+    /// 3D AP at IoU 0.5.
+    pub ap3d_50: Option<f64>,
+    /// 3D AP at IoU 0.25.
+    pub ap3d_25: Option<f64>,
+    /// Share of the truth boxes found at bird's-eye IoU 0.5.
+    pub bev_recall50: Option<f64>,
+    /// Truth boxes that count (at least 5 points, outside ignore regions).
+    pub truth: usize,
+    /// Predicted boxes.
+    pub predicted: usize,
+}
+
 /// Every figure of one evaluation.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct Report {
@@ -99,6 +125,60 @@ pub struct Report {
     pub pseudo_labels: PseudoLabels,
     /// Instances.
     pub instances: Instances,
+    /// Boxes per thing class with truth boxes (empty when the truth has none).
+    pub boxes: BTreeMap<String, ClassBoxes>,
+}
+
+/// KITTI's IoU threshold for a class: car 0.7, everything else 0.5 (pedestrians, cyclists).
+fn kitti_threshold(class: &str) -> f64 {
+    if class == "car" {
+        0.7
+    } else {
+        0.5
+    }
+}
+
+/// Box figures of every thing class with truth boxes in `frames`.
+pub fn box_figures(frames: &[BoxFrame], classes: &ClassTable) -> BTreeMap<String, ClassBoxes> {
+    let mut out = BTreeMap::new();
+    for info in (1..classes.len() as u16)
+        .filter_map(|c| classes.get(c))
+        .filter(|c| c.thing)
+    {
+        let c = info.id;
+        let truth = frames
+            .iter()
+            .map(|f| {
+                (0..f.truth.len())
+                    .filter(|&i| f.truth[i].class == c && f.counts(i))
+                    .count()
+            })
+            .sum::<usize>();
+        if truth == 0 {
+            continue;
+        }
+        let kitti = kitti_threshold(&info.name);
+        out.insert(
+            info.name.clone(),
+            ClassBoxes {
+                kitti_threshold: kitti,
+                bev_ap_kitti: average_precision(frames, c, Overlap::Bev, kitti),
+                ap3d_kitti: average_precision(frames, c, Overlap::ThreeD, kitti),
+                bev_ap50: average_precision(frames, c, Overlap::Bev, 0.5),
+                bev_ap25: average_precision(frames, c, Overlap::Bev, 0.25),
+                ap3d_50: average_precision(frames, c, Overlap::ThreeD, 0.5),
+                ap3d_25: average_precision(frames, c, Overlap::ThreeD, 0.25),
+                bev_recall50: recall(frames, c, Overlap::Bev, 0.5),
+                truth,
+                predicted: frames
+                    .iter()
+                    .flat_map(|f| &f.predicted)
+                    .filter(|b| b.class == c)
+                    .count(),
+            },
+        );
+    }
+    out
 }
 
 fn read_all(reader: &mut McapReader) -> Result<Vec<Frame>> {
@@ -163,6 +243,7 @@ pub fn evaluate_frames(
     let (mut class_pure, mut instance_pure, mut segment_points, mut segments, mut segment_frames) =
         (0.0, 0.0, 0u64, 0usize, 0usize);
     let (mut masks_pred, mut masks_truth): (Vec<InstanceMask>, Vec<InstanceMask>) = (Vec::new(), Vec::new());
+    let mut box_frames = Vec::new();
     for p in predicted {
         let Some(t) = truth_by_key.get(&key(p)) else {
             pairing.missing_in_truth.push(p.stamp_ns);
@@ -215,6 +296,7 @@ pub fn evaluate_frames(
         if let Some(truth_instance) = gt.instance.as_deref() {
             masks_truth.extend(masks_from_ids(frame_index, truth_instance, truth_semantic));
         }
+        box_frames.extend(BoxFrame::of(&p.annotations.boxes, t));
     }
     let name = |c: usize| classes.get(c as u16).map_or(c.to_string(), |i| i.name.clone());
     let present: Vec<usize> = (1..classes.len())
@@ -259,7 +341,34 @@ pub fn evaluate_frames(
             predicted: masks_pred.len(),
             truth: masks_truth.len(),
         },
+        boxes: box_figures(&box_frames, classes),
     })
+}
+
+/// The box rows of a table: one per class.
+pub fn box_table(boxes: &BTreeMap<String, ClassBoxes>) -> String {
+    let v = |v: Option<f64>| v.map_or("   n/a".to_string(), |v| format!("{v:>6.4}"));
+    let mut out = format!(
+        "  {:<14} {:>5} {:>5} {:>6} {:>10} {:>10} {:>8} {:>8} {:>8} {:>8} {:>9}\n",
+        "class", "truth", "pred", "KITTI", "BEV AP", "3D AP", "BEV@0.5", "BEV@.25", "3D@0.5", "3D@.25", "BEV R@0.5"
+    );
+    for (class, b) in boxes {
+        out += &format!(
+            "  {:<14} {:>5} {:>5} {:>6.2} {:>10} {:>10} {:>8} {:>8} {:>8} {:>8} {:>9}\n",
+            class,
+            b.truth,
+            b.predicted,
+            b.kitti_threshold,
+            v(b.bev_ap_kitti),
+            v(b.ap3d_kitti),
+            v(b.bev_ap50),
+            v(b.bev_ap25),
+            v(b.ap3d_50),
+            v(b.ap3d_25),
+            v(b.bev_recall50)
+        );
+    }
+    out
 }
 
 impl Report {
@@ -309,6 +418,10 @@ impl Report {
             self.instances.predicted,
             self.instances.truth
         );
+        if !self.boxes.is_empty() {
+            out += "boxes (AP with 40 recall points; truth with >= 5 points, ignore regions left out):\n";
+            out += &box_table(&self.boxes);
+        }
         out
     }
 }

@@ -1,7 +1,9 @@
 //! Evaluation against ground truth: cluster purity, pseudo-label coverage and
 //! precision, the semantic confusion matrix with per-class IoU, instance AP
-//! ([`instances`]), and whole logs against each other ([`logs`], `lidarflow eval`).
+//! ([`instances`]), box AP ([`boxes`]), and whole logs against each other
+//! ([`logs`], `lidarflow eval`).
 
+pub mod boxes;
 pub mod instances;
 pub mod logs;
 

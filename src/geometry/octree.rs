@@ -29,6 +29,9 @@ struct Node {
     code: u8,
     /// The parent octant (the root is its own parent).
     parent: u32,
+    /// A leaf whose points are all the same point (no-returns, a driver's
+    /// repeated points), sorted by original index: a scan takes the first k.
+    uniform: bool,
 }
 
 /// The octree over a cloud; see the module docs.
@@ -211,7 +214,19 @@ impl Builder {
             ..
         } = self.nodes[node];
         let (start, end) = (start as usize, end as usize);
-        if end - start <= bucket || depth >= MAX_DEPTH || extent < 1e-7 {
+        if end - start <= bucket {
+            return;
+        }
+        // Copies of one point cannot be split apart: one leaf, which a scan
+        // reads in index order and leaves after k points, so 10,000 copies
+        // cost about what as many distinct points do.
+        let first = self.points[start];
+        if self.points[start..end].iter().all(|p| *p == first) {
+            self.nodes[node].uniform = true;
+            self.order[start..end].sort_unstable();
+            return;
+        }
+        if depth >= MAX_DEPTH || extent < 1e-7 {
             return;
         }
         let code_of = |p: &[f32; 3]| {
@@ -247,6 +262,7 @@ impl Builder {
                 children: 0,
                 code: c as u8,
                 parent: node as u32,
+                uniform: false,
             });
         }
         let children = self.nodes.len() - first;
@@ -292,6 +308,7 @@ impl Octree {
             children: 0,
             code: 0,
             parent: 0,
+            uniform: false,
         });
         let mut scratch = (vec![[0.0f32; 3]; n], vec![0u32; n]);
         b.split(0, bucket.max(1), 0, &mut scratch);
@@ -384,6 +401,20 @@ impl Octree {
     #[inline(always)]
     fn scan_leaf(&self, n: &Node, q: [f32; 3], best: &mut KBest) {
         let (s, e) = (n.start as usize, n.end as usize);
+        if n.uniform {
+            // One distance for all; keys rise with the index, so stop at the first that loses.
+            let d2 = dist2(self.point(s), q);
+            for i in s..e {
+                count_scanned(1);
+                let k = key(d2, self.order[i]);
+                if d2 > best.worst_d2() || k >= best.worst_key() {
+                    break;
+                }
+                best.insert(k, i as u32);
+            }
+            return;
+        }
+        count_scanned(e - s);
         let (xs, ys, zs) = (&self.xs[s..e], &self.ys[s..e], &self.zs[s..e]);
         let mut d2 = [0f32; 64];
         for chunk in 0..xs.len().div_ceil(64) {
@@ -460,6 +491,10 @@ impl Octree {
         let n = &self.nodes[node];
         if Self::contains(q, scale, r, n) {
             out.extend_from_slice(&self.order[n.start as usize..n.end as usize]);
+        } else if n.uniform {
+            if dist2(self.point(n.start as usize), q) <= r * r {
+                out.extend_from_slice(&self.order[n.start as usize..n.end as usize]);
+            }
         } else if n.children == 0 {
             let r2 = r * r;
             for i in n.start as usize..n.end as usize {
@@ -526,6 +561,19 @@ impl Octree {
     }
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Points a leaf scan looked at on this thread (tests only).
+    static SCANNED: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Count points a leaf scan looked at (tests only; nothing in the product build).
+#[inline(always)]
+fn count_scanned(_n: usize) {
+    #[cfg(test)]
+    SCANNED.with(|c| c.set(c.get() + _n as u64));
+}
+
 /// The brute-force oracle: the `k` nearest of `points` to `q` by (distance², index).
 pub fn brute_knn(points: &[[f32; 3]], q: [f32; 3], k: usize) -> Vec<(f32, u32)> {
     let mut all: Vec<(f32, u32)> = points
@@ -536,4 +584,66 @@ pub fn brute_knn(points: &[[f32; 3]], q: [f32; 3], k: usize) -> Vec<(f32, u32)> 
     all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     all.truncate(k);
     all
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` points scattered over a 40 m × 40 m × 3 m block (a xorshift, fixed seed).
+    fn scattered(n: usize) -> Vec<[f32; 3]> {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        (0..n)
+            .map(|_| [next() * 40.0 - 20.0, next() * 40.0 - 20.0, next() * 3.0])
+            .collect()
+    }
+
+    fn tree_of(points: &[[f32; 3]]) -> Octree {
+        let col = |a: usize| points.iter().map(|p| p[a]).collect::<Vec<_>>();
+        Octree::build(&col(0), &col(1), &col(2), 32)
+    }
+
+    /// Points every query's leaf scans look at, for a k-NN query of each point.
+    fn scanned_for_all(tree: &Octree, points: &[[f32; 3]], k: usize) -> u64 {
+        SCANNED.with(|c| c.set(0));
+        let mut best = KBest::new(k);
+        for &q in points {
+            tree.knn(q, k, &mut best);
+        }
+        SCANNED.with(|c| c.get())
+    }
+
+    #[test]
+    fn ten_thousand_copies_of_one_point_cost_no_more_than_twice_the_cloud_without_them() {
+        let real = scattered(30_000);
+        let mut with_copies = real.clone();
+        // Spread among the real points, as a driver's no-returns are.
+        for i in 0..10_000 {
+            with_copies.insert(i * 3, [1.25, -3.5, 0.75]);
+        }
+        let k = 16;
+        let without = scanned_for_all(&tree_of(&real), &real, k);
+        let tree = tree_of(&with_copies);
+        let with = scanned_for_all(&tree, &with_copies, k);
+        assert!(
+            with <= 2 * without,
+            "{with} points scanned with the copies, {without} without"
+        );
+        // Still exact: every copy's neighbours are the 16 lowest-indexed copies, and
+        // the graph equals brute force for copies and for real points alike.
+        let graph = tree.knn_graph(k);
+        for q in (0..with_copies.len()).step_by(997).chain([0, 3, 29_997]) {
+            let want: Vec<u32> = brute_knn(&with_copies, with_copies[q], k).iter().map(|p| p.1).collect();
+            assert_eq!(&graph.indices[q * k..(q + 1) * k], &want[..], "query {q}");
+        }
+        let mut near = Vec::new();
+        tree.radius([1.25, -3.5, 0.75], 0.01, &mut near);
+        assert_eq!(near.len(), 10_000, "a radius search takes every copy at once");
+    }
 }

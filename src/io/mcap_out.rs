@@ -121,6 +121,16 @@ impl McapOut {
         result.map_err(|e| self.err(e))
     }
 
+    /// End the current chunk and flush it to the file: what was written so far
+    /// is readable even if the process is killed before [`McapOut::finish`].
+    pub fn sync(&mut self) -> Result<()> {
+        if let Some(w) = self.writer.as_mut() {
+            let result = w.flush();
+            result.map_err(|e| self.err(e))?;
+        }
+        Ok(())
+    }
+
     /// Write the summary and close the file; later calls do nothing.
     pub fn finish(&mut self) -> Result<()> {
         if let Some(mut w) = self.writer.take() {

@@ -20,7 +20,7 @@ use super::cloud::{unsupported, CloudFormat, CloudMessage};
 use super::foxglove;
 use super::packed::DecodeOptions;
 use crate::error::{Error, Result};
-use crate::frame::{Annotations, Frame, GroundTruth, RecordedChannel, RecordedMessage, RecordedSchema};
+use crate::frame::{Annotations, ClassTable, Frame, GroundTruth, RecordedChannel, RecordedMessage, RecordedSchema};
 
 /// What [`McapReader`] reads of a log.
 #[derive(Debug, Clone)]
@@ -35,6 +35,10 @@ pub struct ReadOptions {
     pub looping: bool,
     /// Keep points at exactly (0, 0, 0) (by default they are no-returns: out of the working cloud).
     pub keep_no_returns: bool,
+    /// How far apart, ns, a truth or annotation message and a cloud may be and
+    /// still belong together: header stamps are compared where both carry one,
+    /// log times otherwise.
+    pub match_tolerance_ns: u64,
 }
 
 impl Default for ReadOptions {
@@ -45,9 +49,15 @@ impl Default for ReadOptions {
             end: u64::MAX,
             looping: false,
             keep_no_returns: false,
+            match_tolerance_ns: DEFAULT_MATCH_TOLERANCE_NS,
         }
     }
 }
+
+/// Default of [`ReadOptions::match_tolerance_ns`]: 5 ms, a twentieth of a
+/// 10 Hz sweep, so a truth message a recorder stamped a few µs after its cloud
+/// still belongs to it and never to the neighbouring sweep.
+pub const DEFAULT_MATCH_TOLERANCE_NS: u64 = 5_000_000;
 
 /// Channel metadata key lidarflow uses to mark its own and truth channels.
 pub const ROLE_KEY: &str = "lidarflow.role";
@@ -69,8 +79,10 @@ enum ChannelRole {
     Pose,
     /// lidarflow's labelled output clouds.
     OwnCloud(CloudFormat),
-    /// lidarflow's output boxes.
+    /// lidarflow's output boxes (foxglove.SceneUpdate).
     OwnBoxes,
+    /// lidarflow's output boxes as ROS 2 `vision_msgs/msg/Detection3DArray`.
+    OwnDetections,
     /// Anything else: passed through.
     Other,
 }
@@ -102,6 +114,46 @@ fn read_own_labels(decoded: &CloudMessage, a: &mut Annotations) {
     a.segment = label_column(decoded, "segment");
 }
 
+impl ChannelRole {
+    /// Messages of this role belong to one cloud each (a pose stream does not):
+    /// one that matches no cloud is counted as unmatched.
+    fn is_per_frame(self) -> bool {
+        !matches!(self, Self::Pose | Self::Process(_) | Self::Other)
+    }
+}
+
+/// The header stamp of a truth or annotation message, ns, where its format
+/// carries one (PointCloud2 headers, SceneUpdate entities, FrameTransform,
+/// the weak labels' `stamp_ns`); `None` for foxglove clouds, empty scene
+/// updates and anything unreadable (the message is then matched by log time,
+/// and a bad one is reported when it is attached).
+fn stamp_of(role: ChannelRole, data: &[u8]) -> Option<u64> {
+    let stamp = match role {
+        ChannelRole::TruthCloud(CloudFormat::Ros2) | ChannelRole::OwnCloud(CloudFormat::Ros2) => {
+            super::ros::parse_pointcloud2_cdr(data).ok()?.stamp_ns
+        }
+        ChannelRole::TruthCloud(CloudFormat::Ros1) | ChannelRole::OwnCloud(CloudFormat::Ros1) => {
+            super::ros::parse_pointcloud2_ros1(data).ok()?.stamp_ns
+        }
+        ChannelRole::OwnDetections => {
+            super::ros::parse_detection3d_array_cdr(data, &ClassTable::default())
+                .ok()?
+                .0
+        }
+        ChannelRole::TruthBoxes | ChannelRole::TruthIgnore | ChannelRole::OwnBoxes => {
+            let update = <foxglove::SceneUpdate as prost::Message>::decode(data).ok()?;
+            update.entities.first()?.timestamp?.to_ns()
+        }
+        ChannelRole::Pose => <foxglove::FrameTransform as prost::Message>::decode(data)
+            .ok()?
+            .timestamp?
+            .to_ns(),
+        ChannelRole::WeakLabels => serde_json::from_slice::<serde_json::Value>(data).ok()?["stamp_ns"].as_u64()?,
+        _ => return None,
+    };
+    (stamp > 0).then_some(stamp)
+}
+
 fn classify(channel: &Channel<'_>, requested: &[String]) -> Result<ChannelRole> {
     let schema = channel.schema.as_ref().map_or("", |s| s.name.as_str());
     let role = channel.metadata.get(ROLE_KEY).map(String::as_str);
@@ -127,6 +179,7 @@ fn classify(channel: &Channel<'_>, requested: &[String]) -> Result<ChannelRole> 
         (Some(f), _) if requested.is_empty() => ChannelRole::Process(f),
         (None, foxglove::SCENE_UPDATE) if channel.message_encoding == "protobuf" && truth => ChannelRole::TruthBoxes,
         (None, foxglove::SCENE_UPDATE) if channel.message_encoding == "protobuf" && own => ChannelRole::OwnBoxes,
+        (None, super::ros::DETECTION3D_ARRAY) if channel.message_encoding == "cdr" && own => ChannelRole::OwnDetections,
         (None, s) if requested.is_empty() && CloudFormat::is_cloud_schema(s) && !truth && !own => {
             tracing::warn!("{}", unsupported(&channel.topic, s, &channel.message_encoding));
             ChannelRole::Other
@@ -154,6 +207,8 @@ pub struct McapReader {
     recorded_channels: HashMap<u16, Arc<RecordedChannel>>,
     /// Input messages of frames that failed, passed through with the next frame.
     orphans: Vec<RecordedMessage>,
+    /// Truth and annotation messages that matched no cloud, by topic.
+    unmatched: BTreeMap<String, u64>,
 }
 
 impl McapReader {
@@ -214,6 +269,7 @@ impl McapReader {
             processed_topics: BTreeMap::new(),
             recorded_channels: HashMap::new(),
             orphans: Vec::new(),
+            unmatched: BTreeMap::new(),
         })
     }
 
@@ -225,6 +281,23 @@ impl McapReader {
             .map_err(|e| Error::Decode(format!("{}: {e}", self.path.display())))?;
         self.roles.insert(channel.id, role);
         Ok(role)
+    }
+
+    /// Whether truth or annotation message `m` (of `role`) belongs to `frame`'s
+    /// cloud: header stamps within the tolerance where both have one, else log times.
+    fn belongs(&self, frame: &Frame, role: ChannelRole, m: &Message<'_>) -> bool {
+        let tolerance = self.options.match_tolerance_ns;
+        match stamp_of(role, &m.data) {
+            Some(stamp) if frame.stamp_ns > 0 => stamp.abs_diff(frame.stamp_ns) <= tolerance,
+            _ => m.log_time.abs_diff(frame.log_time_ns) <= tolerance,
+        }
+    }
+
+    /// Count a message that belongs to no cloud (poses and other messages are not counted).
+    fn count_unmatched(&mut self, role: ChannelRole, m: &Message<'_>) {
+        if role.is_per_frame() {
+            *self.unmatched.entry(m.channel.topic.clone()).or_default() += 1;
+        }
     }
 
     fn message_error(&self, m: &Message<'_>, e: Error) -> Error {
@@ -338,6 +411,12 @@ impl McapReader {
             ChannelRole::TruthIgnore => {
                 frame.truth.get_or_insert_with(GroundTruth::default).ignore = self.scene_boxes(m)?;
             }
+            ChannelRole::OwnDetections => {
+                // Class names are looked up in lidarflow's default (SemanticKITTI) table.
+                let (_, boxes) = super::ros::parse_detection3d_array_cdr(&m.data, &ClassTable::default())
+                    .map_err(|e| self.message_error(m, e))?;
+                frame.annotations.boxes = boxes;
+            }
             ChannelRole::TruthBoxes | ChannelRole::OwnBoxes => {
                 let boxes = self.scene_boxes(m)?;
                 if role == ChannelRole::TruthBoxes {
@@ -387,13 +466,15 @@ impl McapReader {
         *self.processed_topics.entry(frame.topic.clone()).or_default() += 1;
         // Input messages of frames that failed before this one go out with it.
         frame.passthrough.append(&mut self.orphans);
-        // Truth logged at the same time before the cloud belongs to it.
+        // Truth read before the cloud (logged earlier, or after the previous
+        // cloud but not its own) belongs to it when its time matches.
         let mut early = std::mem::take(&mut self.carry).into_iter();
         while let Some(e) = early.next() {
             let attached = self.role(&e.channel).and_then(|role| {
-                if e.log_time == frame.log_time_ns {
+                if self.belongs(&frame, role, &e) {
                     self.attach(&mut frame, role, &e)
                 } else {
+                    self.count_unmatched(role, &e);
                     Ok(())
                 }
             });
@@ -497,7 +578,7 @@ impl McapReader {
                 }
                 (ChannelRole::Process(format), None) => current = Some(self.frame_from(format, m)?),
                 (ChannelRole::Other, Some(frame)) => self.keep(frame, m),
-                (_, Some(frame)) if m.log_time == frame.log_time_ns => {
+                (_, Some(frame)) if self.belongs(frame, role, &m) => {
                     if let Err(e) = self.attach(frame, role, &m) {
                         let failed = current.take().expect("matched Some");
                         self.abandon(failed, [m]);
@@ -524,10 +605,30 @@ impl McapReader {
         self.total
     }
 
-    /// Log how many clouds were read from each topic.
+    /// Truth and annotation messages that matched no cloud within the
+    /// tolerance, by topic (those still waiting at the end of the log included).
+    pub fn unmatched(&self) -> BTreeMap<String, u64> {
+        let mut unmatched = self.unmatched.clone();
+        for m in &self.carry {
+            if self.roles.get(&m.channel.id).is_some_and(|r| r.is_per_frame()) {
+                *unmatched.entry(m.channel.topic.clone()).or_default() += 1;
+            }
+        }
+        unmatched
+    }
+
+    /// Log how many clouds were read from each topic, and what matched none.
     pub fn report(&self) {
         for (topic, n) in &self.processed_topics {
             tracing::info!("{}: read {n} clouds from {topic}", self.path.display());
+        }
+        for (topic, n) in self.unmatched() {
+            tracing::warn!(
+                "{}: {n} messages on {topic} matched no cloud within {} ms (header stamp, else log time); \
+                 they were passed through but not attached (mcap-source's match_tolerance)",
+                self.path.display(),
+                self.options.match_tolerance_ns as f64 / 1e6
+            );
         }
         if !self.orphans.is_empty() {
             tracing::warn!(

@@ -142,6 +142,11 @@ impl OutputLog {
         Ok(())
     }
 
+    /// Make every frame written so far readable from the file now ([`McapOut::sync`]).
+    pub fn sync(&mut self) -> Result<()> {
+        self.out.sync()
+    }
+
     /// Write the summary and close the file; later calls do nothing.
     pub fn finish(&mut self) -> Result<()> {
         self.out.finish()?;

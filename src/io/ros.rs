@@ -1,5 +1,6 @@
 //! ROS messages: `sensor_msgs/PointCloud2` read from ROS 2 CDR and ROS 1,
-//! written as ROS 2 CDR, and `vision_msgs/msg/Detection3DArray` written as CDR.
+//! written as ROS 2 CDR, and `vision_msgs/msg/Detection3DArray` written and
+//! read as CDR.
 
 use super::packed::{Packed, PackedField};
 use super::scalar::Scalar;
@@ -174,6 +175,56 @@ pub fn write_detection3d_array_cdr(stamp_ns: u64, frame_id: &str, boxes: &[Box3]
         w.string(&b.instance.to_string());
     }
     w.finish()
+}
+
+/// Read a ROS 2 `vision_msgs/msg/Detection3DArray` as written by
+/// [`write_detection3d_array_cdr`]: the first hypothesis gives the class (by
+/// name; unknown names are class 0) and score, the bounding box the pose and
+/// size (yaw from the quaternion), the detection id the instance (0 when not a number).
+pub fn parse_detection3d_array_cdr(data: &[u8], classes: &ClassTable) -> Result<(u64, Vec<Box3>)> {
+    let mut r = CdrReader::new(data)?;
+    let read_header = |r: &mut CdrReader<'_>| -> Result<u64> {
+        let sec = r.i32()?;
+        let nsec = r.u32()?;
+        r.string()?;
+        Ok(stamp_ns(sec as i64, nsec))
+    };
+    let stamp = read_header(&mut r)?;
+    // A detection is at least its header, one hypothesis and two poses: 400 bytes.
+    let n = r.seq_len(400)?;
+    let mut boxes = Vec::with_capacity(n);
+    for _ in 0..n {
+        read_header(&mut r)?;
+        let hypotheses = r.seq_len(12)?;
+        let (mut class, mut score) = (0u16, 0.0f32);
+        for h in 0..hypotheses {
+            let name = r.string()?;
+            let s = r.f64()?;
+            for _ in 0..7 + 36 {
+                r.f64()?; // the hypothesis pose and covariance
+            }
+            if h == 0 {
+                class = classes.id(name).unwrap_or(0);
+                score = s as f32;
+            }
+        }
+        let mut v = [0f64; 10];
+        for x in &mut v {
+            *x = r.f64()?;
+        }
+        let [cx, cy, cz, qx, qy, qz, qw, l, w, h] = v;
+        let yaw = (2.0 * (qw * qz + qx * qy)).atan2(1.0 - 2.0 * (qy * qy + qz * qz));
+        let instance = r.string()?.parse().unwrap_or(0);
+        boxes.push(Box3 {
+            center: [cx as f32, cy as f32, cz as f32],
+            size: [l as f32, w as f32, h as f32],
+            yaw: yaw as f32,
+            class,
+            score,
+            instance,
+        });
+    }
+    Ok((stamp, boxes))
 }
 
 /// The `ros2msg` schema text of `sensor_msgs/msg/PointCloud2`, dependencies appended as rosbag2 does.

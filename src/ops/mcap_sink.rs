@@ -49,6 +49,10 @@ impl Sink for OutputLog {
         OutputLog::write(self, frame)
     }
 
+    fn sync(&mut self) -> Result<()> {
+        OutputLog::sync(self)
+    }
+
     fn finish(&mut self) -> Result<()> {
         OutputLog::finish(self)
     }

@@ -20,6 +20,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "end", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: ParamDefault::Value("0"), doc: "log time to stop before, ns (0 = to the end)" },
         ParamSpec { name: "rate", kind: ParamKind::Float { min: 0.0, max: 1000.0 }, default: ParamDefault::Value("0.0"), doc: "replay speed: 0 = as fast as possible, 1.0 = recorded speed" },
         ParamSpec { name: "keep_no_returns", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "keep points at exactly (0, 0, 0); by default they are no-returns, written back but not processed" },
+        ParamSpec { name: "match_tolerance", kind: ParamKind::Float { min: 0.0, max: 10.0 }, default: ParamDefault::Value("0.005"), doc: "seconds a truth, weak-label, box or pose message may be from its cloud (header stamps where both have one, else log times); what matches no cloud is counted and reported" },
         ParamSpec { name: "loop", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "start again at the end (passthrough messages are copied on the first pass only)" },
     ],
     replicable: false,
@@ -31,6 +32,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
             end: match p.int("end") { 0 => u64::MAX, e => e as u64 },
             looping: p.bool("loop"),
             keep_no_returns: p.bool("keep_no_returns"),
+            match_tolerance_ns: (p.float("match_tolerance") * 1e9).round() as u64,
         };
         let reader = McapReader::open(&p.path("path"), options)?;
         Ok(NodeBody::Source(Box::new(McapSource::new(reader, p.float("rate")))))

@@ -14,6 +14,7 @@ mod spec;
 mod zenoh_params;
 
 pub use bench_source::{synthetic_cloud, BenchSource};
+pub use detect::DetectStage;
 pub use expand::ExpandStage;
 pub use geometry::GeometryStage;
 pub use identity::Identity;
@@ -67,6 +68,7 @@ operators! {
     expand,
     merge,
     segment,
+    detect,
     bench_source,
     identity,
     null_sink,

@@ -83,9 +83,10 @@ fn log_boxes(rec: &RecordingStream, path: &str, boxes: &[Box3], classes: &ClassT
         .iter()
         .map(|b| {
             format!(
-                "{} {}",
+                "{} {} ({:.2})",
                 classes.get(b.class).map_or("?", |c| c.name.as_str()),
-                b.instance
+                b.instance,
+                b.score
             )
         })
         .collect();

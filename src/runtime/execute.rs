@@ -12,6 +12,7 @@ use super::edge::{self, EdgeStats, Outputs};
 use super::graph::Role;
 use super::metrics::{Latency, NodeReport, RunReport, ThreadStats};
 use super::operator::Sink;
+use super::receipts::SinkProgress;
 use super::reorder::Reorder;
 use super::threads::{run_replica, run_sink, run_source, Intake, NodeContext, ReplicaShared};
 use crate::error::{Error, Result};
@@ -49,6 +50,18 @@ pub(super) fn execute(mut nodes: Vec<Node>, order: &[usize], options: &RunOption
         bodies[i] = Some(std::mem::replace(&mut n.body, NodeBody::Sink(Box::new(Discard))));
     }
 
+    // Sources that must hear what is written make every sink sync each frame.
+    let receipts: Vec<_> = bodies
+        .iter()
+        .filter_map(|b| match b {
+            Some(NodeBody::Source(source)) => source.write_receipts(),
+            _ => None,
+        })
+        .collect();
+    let sinks = bodies.iter().filter(|b| matches!(b, Some(NodeBody::Sink(_)))).count();
+    let sink_progress = (!receipts.is_empty()).then(|| Arc::new(SinkProgress::new(sinks, receipts)));
+    let mut sink_index = 0;
+
     let mut outputs: Vec<Option<Outputs>> = outputs.into_iter().map(Some).collect();
     for &i in order {
         let ctx = NodeContext {
@@ -77,7 +90,9 @@ pub(super) fn execute(mut nodes: Vec<Node>, order: &[usize], options: &RunOption
             }
             NodeBody::Sink(sink) => {
                 let rx = inputs[i].take().unwrap();
-                let handle = spawn(Box::new(move || run_sink(sink, rx, ctx, tick)))?;
+                let receipts = sink_progress.clone().map(|p| (p, sink_index));
+                sink_index += 1;
+                let handle = spawn(Box::new(move || run_sink(sink, rx, ctx, tick, receipts)))?;
                 spawned.push(Spawned { node: i, handle });
             }
             NodeBody::Operator(factory) => {

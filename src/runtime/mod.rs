@@ -19,6 +19,7 @@ mod execute;
 mod graph;
 mod metrics;
 mod operator;
+mod receipts;
 mod reorder;
 mod threads;
 
@@ -27,6 +28,6 @@ pub use config::{NodeConfig, OnError};
 pub use edge::Policy;
 pub use graph::Role;
 pub use metrics::{Latency, NodeReport, RunReport};
-pub use operator::{Operator, OperatorFactory, Sink, Source, SourceLosses, StopHandle};
+pub use operator::{Operator, OperatorFactory, Sink, Source, SourceLosses, StopHandle, WriteReceipts};
 
 pub(crate) use graph::{check_graph, GraphNode};

@@ -28,6 +28,23 @@ pub trait Source: Send {
     fn losses(&self) -> SourceLosses {
         SourceLosses::default()
     }
+
+    /// Where to report how far the pipeline's sinks have written, for a source
+    /// that must not forget a frame before it is in every output (the
+    /// distributed collector). When some source returns one, every sink
+    /// [`Sink::sync`]s after each frame, and then the receipts hear the
+    /// sequence number below which every frame is written.
+    fn write_receipts(&self) -> Option<Arc<dyn WriteReceipts>> {
+        None
+    }
+}
+
+/// Told how far a pipeline's sinks have written (see [`Source::write_receipts`]).
+pub trait WriteReceipts: Send + Sync {
+    /// Every frame with a sequence number below `seq` that reached the sinks is
+    /// written by all of them and synced to their outputs. Called from sink
+    /// threads, with `seq` rising.
+    fn written_below(&self, seq: u64);
 }
 
 /// What a source lost of its input: a live source cannot stop for a bad
@@ -60,6 +77,13 @@ pub trait Sink: Send {
     /// borrows it for [`Sink::write`]. Override to keep or recycle frames.
     fn consume(&mut self, frame: Arc<Frame>) -> Result<()> {
         self.write(&frame)
+    }
+
+    /// Make what was written so far survive the process being killed (an MCAP
+    /// file ends its chunk and flushes it to the file). Called after each frame
+    /// only when a source asks for write receipts; the default does nothing.
+    fn sync(&mut self) -> Result<()> {
+        Ok(())
     }
 
     /// Called exactly once at the end, after errors and Ctrl-C too: finish the output.

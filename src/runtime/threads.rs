@@ -13,6 +13,7 @@ use super::config::OnError;
 use super::edge::Outputs;
 use super::metrics::ThreadStats;
 use super::operator::{Operator, Sink, Source, StopHandle};
+use super::receipts::SinkProgress;
 use super::reorder::Reorder;
 use crate::error::{Error, Result, SeqLabel};
 use crate::frame::Frame;
@@ -171,6 +172,7 @@ pub(super) fn run_sink(
     rx: Receiver<Arc<Frame>>,
     ctx: NodeContext,
     tick: Option<ProgressBar>,
+    receipts: Option<(Arc<SinkProgress>, usize)>,
 ) -> (ThreadStats, Vec<std::path::PathBuf>) {
     let mut stats = ThreadStats::default();
     let mut writing = true;
@@ -180,10 +182,21 @@ pub(super) fn run_sink(
         let seq = frame.seq;
         if writing {
             let began = Instant::now();
-            let result = guarded(|| sink.consume(frame));
+            let result = guarded(|| {
+                sink.consume(frame)?;
+                if receipts.is_some() {
+                    sink.sync()?;
+                }
+                Ok(())
+            });
             stats.record(began.elapsed());
             match result {
-                Ok(()) => stats.frames_out += 1,
+                Ok(()) => {
+                    stats.frames_out += 1;
+                    if let Some((progress, index)) = &receipts {
+                        progress.wrote(*index, seq);
+                    }
+                }
                 Err(e) => writing = ctx.fail(SeqLabel::Frame(seq), e, &mut stats),
             }
         }
@@ -191,8 +204,17 @@ pub(super) fn run_sink(
             bar.inc(1);
         }
     }
-    if let Err(e) = guarded(|| sink.finish()) {
-        ctx.fail(SeqLabel::Finish, e, &mut stats);
+    match guarded(|| sink.finish()) {
+        Err(e) => {
+            ctx.fail(SeqLabel::Finish, e, &mut stats);
+        }
+        // A finished output holds every frame it took; one that failed holds nobody's receipt.
+        Ok(()) if writing => {
+            if let Some((progress, index)) = &receipts {
+                progress.finished(*index);
+            }
+        }
+        Ok(()) => {}
     }
     (stats, sink.outputs())
 }

@@ -1,0 +1,167 @@
+//! Objects from segments: a merged segment whose points are mostly of a thing
+//! class is an instance; one that holds two objects (two parked cars touching
+//! in the merge) is split where its bird's-eye footprint has a gap.
+
+use std::collections::{HashMap, HashSet};
+
+/// Settings of [`instances_of`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InstanceConfig {
+    /// Bird's-eye grid cell, metres: points in cells that touch (8-neighbours)
+    /// are one object; a gap of a cell or more splits a segment.
+    pub cell: f32,
+    /// Points an object needs; a smaller piece joins the nearest object.
+    pub min_points: usize,
+}
+
+impl Default for InstanceConfig {
+    fn default() -> Self {
+        Self {
+            cell: 0.3,
+            min_points: 10,
+        }
+    }
+}
+
+/// One object: its id (unique in the frame, from 1), class, the share of its
+/// segment's points predicted as that class, and its points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Instance {
+    /// Id, unique in the frame (1, 2, …).
+    pub id: u32,
+    /// Class id.
+    pub class: u16,
+    /// Share of the segment's points predicted as `class`, in (0, 1].
+    pub score: f32,
+    /// Indices of its points.
+    pub points: Vec<u32>,
+}
+
+/// The pieces of `points` whose bird's-eye cells touch, largest first; a
+/// piece under `min_points` joins the piece whose centre is nearest.
+fn split_by_gaps(points: &[u32], x: &[f32], y: &[f32], config: InstanceConfig) -> Vec<Vec<u32>> {
+    let cell_of = |i: u32| {
+        let i = i as usize;
+        ((x[i] / config.cell).floor() as i32, (y[i] / config.cell).floor() as i32)
+    };
+    let mut cells: HashMap<(i32, i32), usize> = HashMap::new();
+    for &p in points {
+        cells.entry(cell_of(p)).or_insert(usize::MAX);
+    }
+    // Flood fill over occupied cells.
+    let keys: Vec<(i32, i32)> = cells.keys().copied().collect();
+    let mut pieces = 0;
+    for start in keys {
+        if cells[&start] != usize::MAX {
+            continue;
+        }
+        let mut stack = vec![start];
+        cells.insert(start, pieces);
+        while let Some((cx, cy)) = stack.pop() {
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    let n = (cx + dx, cy + dy);
+                    if cells.get(&n) == Some(&usize::MAX) {
+                        cells.insert(n, pieces);
+                        stack.push(n);
+                    }
+                }
+            }
+        }
+        pieces += 1;
+    }
+    let mut out: Vec<Vec<u32>> = vec![Vec::new(); pieces];
+    for &p in points {
+        out[cells[&cell_of(p)]].push(p);
+    }
+    out.sort_by_key(|piece| std::cmp::Reverse(piece.len()));
+    let (mut large, mut small) = (Vec::new(), Vec::new());
+    for (i, piece) in out.into_iter().enumerate() {
+        if i == 0 || piece.len() >= config.min_points {
+            large.push(piece);
+        } else {
+            small.push(piece);
+        }
+    }
+    // A stray piece joins the object whose centre is nearest its own.
+    let centre = |piece: &[u32]| {
+        let n = piece.len() as f32;
+        let (sx, sy) = piece
+            .iter()
+            .fold((0.0, 0.0), |(sx, sy), &p| (sx + x[p as usize], sy + y[p as usize]));
+        (sx / n, sy / n)
+    };
+    let centres: Vec<(f32, f32)> = large.iter().map(|piece| centre(piece)).collect();
+    for piece in small {
+        let (cx, cy) = centre(&piece);
+        let nearest = (0..large.len())
+            .min_by(|&a, &b| {
+                let d = |i: usize| (centres[i].0 - cx).powi(2) + (centres[i].1 - cy).powi(2);
+                d(a).total_cmp(&d(b))
+            })
+            .expect("the largest piece is always kept");
+        large[nearest].extend(piece);
+    }
+    for piece in &mut large {
+        piece.sort_unstable();
+    }
+    large.retain(|piece| piece.len() >= config.min_points);
+    large
+}
+
+/// Instances of a frame from its predicted classes and merged segments:
+/// per point, the instance id (0 for stuff and unsegmented points), and the
+/// instances. `is_thing` tells thing classes.
+pub fn instances_of(
+    x: &[f32],
+    y: &[f32],
+    semantic: &[u16],
+    segment: &[u32],
+    is_thing: impl Fn(u16) -> bool,
+    config: InstanceConfig,
+) -> (Vec<u32>, Vec<Instance>) {
+    // Only segments holding a thing point can be objects; most segments are ground and walls.
+    let candidates: HashSet<u32> = segment
+        .iter()
+        .zip(semantic)
+        .filter(|(&s, &c)| s != 0 && is_thing(c))
+        .map(|(&s, _)| s)
+        .collect();
+    let mut members: HashMap<u32, Vec<u32>> = HashMap::new();
+    for (i, s) in segment.iter().enumerate() {
+        if candidates.contains(s) {
+            members.entry(*s).or_default().push(i as u32);
+        }
+    }
+    let mut segments: Vec<(u32, Vec<u32>)> = members.into_iter().collect();
+    segments.sort_unstable_by_key(|(s, _)| *s);
+    let mut instance = vec![0u32; x.len()];
+    let mut instances = Vec::new();
+    for (_, points) in segments {
+        let mut votes: HashMap<u16, usize> = HashMap::new();
+        for &p in &points {
+            *votes.entry(semantic[p as usize]).or_default() += 1;
+        }
+        let Some((class, n)) = votes.into_iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))) else {
+            continue;
+        };
+        if !is_thing(class) || n < config.min_points {
+            continue;
+        }
+        let score = n as f32 / points.len() as f32;
+        let of_class: Vec<u32> = points.into_iter().filter(|&p| semantic[p as usize] == class).collect();
+        for piece in split_by_gaps(&of_class, x, y, config) {
+            let id = instances.len() as u32 + 1;
+            for &p in &piece {
+                instance[p as usize] = id;
+            }
+            instances.push(Instance {
+                id,
+                class,
+                score,
+                points: piece,
+            });
+        }
+    }
+    (instance, instances)
+}

@@ -1,0 +1,167 @@
+//! Box detection figures: average precision by rotated bird's-eye or 3D IoU
+//! with KITTI's 40 recall points, and recall. Truth boxes with fewer than
+//! [`MIN_POINTS`] points, and predictions inside an ignore region (KITTI's
+//! `DontCare`) or matching only such a truth box, neither count nor penalise.
+
+use crate::detect::iou::{bev_contains, bev_iou, contains, iou_3d};
+use crate::frame::{Box3, Frame};
+
+/// Truth boxes with fewer points than this are not counted.
+pub const MIN_POINTS: usize = 5;
+
+/// Recall points of the interpolated AP (KITTI's R40: 1/40, 2/40, …, 1).
+pub const RECALL_POINTS: usize = 40;
+
+/// One frame's boxes.
+#[derive(Debug, Clone, Default)]
+pub struct BoxFrame {
+    /// Predicted boxes, with scores.
+    pub predicted: Vec<Box3>,
+    /// Truth boxes.
+    pub truth: Vec<Box3>,
+    /// Points inside each truth box.
+    pub truth_points: Vec<usize>,
+    /// Regions where nothing counts.
+    pub ignore: Vec<Box3>,
+}
+
+impl BoxFrame {
+    /// `predicted` against the truth boxes of `truth` (its points counted in
+    /// each box); `None` when that frame has no truth boxes.
+    pub fn of(predicted: &[Box3], truth: &Frame) -> Option<Self> {
+        let gt = truth.truth.as_ref().filter(|gt| !gt.boxes.is_empty())?;
+        let p = &truth.points;
+        let truth_points = gt
+            .boxes
+            .iter()
+            .map(|b| {
+                (0..truth.len())
+                    .filter(|&i| contains(b, [p.x[i], p.y[i], p.z[i]]))
+                    .count()
+            })
+            .collect();
+        Some(Self {
+            predicted: predicted.to_vec(),
+            truth: gt.boxes.clone(),
+            truth_points,
+            ignore: gt.ignore.clone(),
+        })
+    }
+
+    /// Whether truth box `i` counts: enough points, and outside every ignore region.
+    pub fn counts(&self, i: usize) -> bool {
+        let b = &self.truth[i];
+        self.truth_points.get(i).copied().unwrap_or(usize::MAX) >= MIN_POINTS
+            && !self.ignore.iter().any(|r| bev_contains(r, b.center[0], b.center[1]))
+    }
+}
+
+/// Which overlap decides a match.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Overlap {
+    /// Footprint IoU in bird's-eye view.
+    Bev,
+    /// IoU of the boxes in 3D.
+    ThreeD,
+}
+
+impl Overlap {
+    fn of(self, a: &Box3, b: &Box3) -> f64 {
+        match self {
+            Self::Bev => bev_iou(a, b),
+            Self::ThreeD => iou_3d(a, b),
+        }
+    }
+}
+
+/// What the predictions of one class in one frame turned out to be.
+struct Matched {
+    /// (score, true positive) of every counted prediction.
+    scored: Vec<(f32, bool)>,
+    /// Truth boxes that count.
+    counted_truth: usize,
+    /// Of them, matched.
+    found: usize,
+}
+
+/// Greedy matching by falling score: each prediction takes the unmatched
+/// truth box it overlaps most at `threshold` or more.
+fn match_frame(frame: &BoxFrame, class: u16, overlap: Overlap, threshold: f64) -> Matched {
+    let counts = |i: usize| frame.counts(i);
+    let truth: Vec<usize> = (0..frame.truth.len())
+        .filter(|&i| frame.truth[i].class == class)
+        .collect();
+    let mut predicted: Vec<&Box3> = frame.predicted.iter().filter(|b| b.class == class).collect();
+    predicted.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut taken = vec![false; frame.truth.len()];
+    let mut scored = Vec::new();
+    for p in predicted {
+        let best = truth
+            .iter()
+            .filter(|&&t| !taken[t])
+            .map(|&t| (t, overlap.of(p, &frame.truth[t])))
+            .filter(|&(_, iou)| iou >= threshold)
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        match best {
+            Some((t, _)) => {
+                taken[t] = true;
+                if counts(t) {
+                    scored.push((p.score, true));
+                }
+            }
+            None if frame.ignore.iter().any(|r| bev_contains(r, p.center[0], p.center[1])) => {}
+            None => scored.push((p.score, false)),
+        }
+    }
+    Matched {
+        scored,
+        counted_truth: truth.iter().filter(|&&t| counts(t)).count(),
+        found: truth.iter().filter(|&&t| taken[t] && counts(t)).count(),
+    }
+}
+
+/// AP of `class` at `threshold`, interpolated at [`RECALL_POINTS`] recall
+/// points; `None` when no truth box of the class counts.
+pub fn average_precision(frames: &[BoxFrame], class: u16, overlap: Overlap, threshold: f64) -> Option<f64> {
+    let mut scored = Vec::new();
+    let mut positives = 0;
+    for f in frames {
+        let m = match_frame(f, class, overlap, threshold);
+        scored.extend(m.scored);
+        positives += m.counted_truth;
+    }
+    if positives == 0 {
+        return None;
+    }
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+    // (recall, precision) after each prediction.
+    let mut curve = Vec::with_capacity(scored.len());
+    let mut tp = 0usize;
+    for (i, (_, hit)) in scored.iter().enumerate() {
+        tp += *hit as usize;
+        curve.push((tp as f64 / positives as f64, tp as f64 / (i + 1) as f64));
+    }
+    let sum: f64 = (1..=RECALL_POINTS)
+        .map(|k| {
+            let r = k as f64 / RECALL_POINTS as f64;
+            curve
+                .iter()
+                .filter(|(recall, _)| *recall >= r - 1e-12)
+                .map(|&(_, p)| p)
+                .fold(0.0, f64::max)
+        })
+        .sum();
+    Some(sum / RECALL_POINTS as f64)
+}
+
+/// Share of the counted truth boxes of `class` some prediction matches at
+/// `threshold`; `None` when none counts.
+pub fn recall(frames: &[BoxFrame], class: u16, overlap: Overlap, threshold: f64) -> Option<f64> {
+    let (mut found, mut total) = (0, 0);
+    for f in frames {
+        let m = match_frame(f, class, overlap, threshold);
+        found += m.found;
+        total += m.counted_truth;
+    }
+    (total > 0).then(|| found as f64 / total as f64)
+}

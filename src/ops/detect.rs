@@ -1,0 +1,56 @@
+//! `detect`: instances and 3D boxes from the predicted classes and the merged
+//! segments ([`crate::detect::annotate`]).
+
+use std::sync::Arc;
+
+use super::{OpSpec, ParamDefault, ParamKind, ParamSpec};
+use crate::detect::{annotate, DetectConfig, FitMode, InstanceConfig};
+use crate::error::Result;
+use crate::frame::{ClassTable, Frame};
+use crate::runtime::{NodeBody, Operator, Role};
+
+pub(super) const SPEC: OpSpec = OpSpec {
+    name: "detect",
+    role: Role::Operator,
+    summary: "Instances and 3D boxes: merged segments mostly of a thing class become objects (split at bird's-eye gaps), each gets a fitted box (L-shape closeness fit over yaw, trimmed extents, partial views grown to the class's typical size), thinned by NMS.",
+    params: &[
+        ParamSpec { name: "boxes", kind: ParamKind::Choice(&["fitted"]), default: ParamDefault::Value("\"fitted\""), doc: "where boxes come from: fitted to each instance (a learned detection head is not built yet)" },
+        ParamSpec { name: "orientation", kind: ParamKind::Choice(&["oriented", "axis-aligned"]), default: ParamDefault::Value("\"oriented\""), doc: "oriented = yaw fitted (driving); axis-aligned = the paper's indoor boxes" },
+        ParamSpec { name: "partial_views", kind: ParamKind::Bool, default: ParamDefault::Value("true"), doc: "grow the box of an object seen in part to its class's typical size, from the face towards the sensor" },
+        ParamSpec { name: "gap", kind: ParamKind::Float { min: 0.05, max: 5.0 }, default: ParamDefault::Value("0.3"), doc: "bird's-eye cell, metres: a segment whose footprint has a gap of a cell or more is split into objects" },
+        ParamSpec { name: "min_points", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("10"), doc: "points an object needs" },
+        ParamSpec { name: "nms", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.1"), doc: "same-class boxes overlapping by more bird's-eye IoU keep only the best-scoring" },
+    ],
+    replicable: true,
+    build: |p, ctx| {
+        let config = DetectConfig {
+            instances: InstanceConfig {
+                cell: p.float("gap") as f32,
+                min_points: p.int("min_points") as usize,
+            },
+            mode: if p.str("orientation") == "axis-aligned" { FitMode::AxisAligned } else { FitMode::Oriented },
+            partial_views: p.bool("partial_views"),
+            nms: p.float("nms"),
+        };
+        let classes = ctx.classes.clone();
+        Ok(NodeBody::Operator(Box::new(move || {
+            Ok(Box::new(DetectStage { config, classes: classes.clone() }) as Box<dyn Operator>)
+        })))
+    },
+};
+
+/// The `detect` operator.
+#[derive(Debug, Clone)]
+pub struct DetectStage {
+    /// Its settings.
+    pub config: DetectConfig,
+    /// The pipeline's class table (which classes are things, their names).
+    pub classes: Arc<ClassTable>,
+}
+
+impl Operator for DetectStage {
+    fn process(&mut self, mut frame: Frame) -> Result<Frame> {
+        annotate(&mut frame, &self.config, &self.classes)?;
+        Ok(frame)
+    }
+}

@@ -1,0 +1,264 @@
+//! Boxes: rotated IoU, AP and NMS against hand-computed figures; box fitting
+//! on sampled box surfaces (all sides, one side, with strays); a segment of
+//! two touching objects split into two instances.
+
+use std::f32::consts::{FRAC_PI_2, FRAC_PI_4};
+
+use lidarflow::detect::instances::{instances_of, InstanceConfig};
+use lidarflow::detect::{bev_iou, fit_box, iou_3d, nms, typical_size, FitMode};
+use lidarflow::eval::boxes::{average_precision, recall, BoxFrame, Overlap};
+use lidarflow::frame::Box3;
+
+fn boxed(center: [f32; 3], size: [f32; 3], yaw: f32) -> Box3 {
+    Box3 {
+        center,
+        size,
+        yaw,
+        class: 1,
+        score: 1.0,
+        instance: 0,
+    }
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() < 1e-5
+}
+
+#[test]
+fn rotated_iou_equals_hand_computed_overlaps() {
+    let a = boxed([0.0, 0.0, 0.5], [2.0, 2.0, 1.0], 0.0);
+    assert!(close(bev_iou(&a, &a), 1.0) && close(iou_3d(&a, &a), 1.0), "identical");
+    // Shifted by 1 m: 2 m² shared of 6.
+    let shifted = boxed([1.0, 0.0, 0.5], [2.0, 2.0, 1.0], 0.0);
+    assert!(close(bev_iou(&a, &shifted), 1.0 / 3.0) && close(iou_3d(&a, &shifted), 1.0 / 3.0));
+    // A 4 × 2 box and itself turned 90°: a 2 × 2 square shared of 12.
+    let long = boxed([0.0, 0.0, 0.5], [4.0, 2.0, 1.0], 0.0);
+    let turned = boxed([0.0, 0.0, 0.5], [4.0, 2.0, 1.0], FRAC_PI_2);
+    assert!(close(bev_iou(&long, &turned), 1.0 / 3.0));
+    // A 2 × 2 square and itself turned 45°: the shared regular octagon is 8(√2 − 1).
+    let octagon = 8.0 * (2f64.sqrt() - 1.0);
+    let diamond = boxed([0.0, 0.0, 0.5], [2.0, 2.0, 1.0], FRAC_PI_4);
+    assert!(close(bev_iou(&a, &diamond), octagon / (8.0 - octagon)));
+    // Disjoint.
+    let far = boxed([5.0, 0.0, 0.5], [2.0, 2.0, 1.0], 0.3);
+    assert_eq!((bev_iou(&a, &far), iou_3d(&a, &far)), (0.0, 0.0));
+    // One inside another: 1 × 1 × 1 in 2 × 2 × 2.
+    let big = boxed([0.0, 0.0, 0.0], [2.0, 2.0, 2.0], 0.0);
+    let small = boxed([0.1, -0.1, 0.1], [1.0, 1.0, 1.0], 0.7);
+    assert!(close(bev_iou(&big, &small), 0.25) && close(iou_3d(&big, &small), 0.125));
+    // Same footprint, heights [0, 2] and [1, 3]: one third in 3D, all of it in bird's-eye view.
+    let low = boxed([0.0, 0.0, 1.0], [2.0, 2.0, 2.0], 0.0);
+    let high = boxed([0.0, 0.0, 2.0], [2.0, 2.0, 2.0], 0.0);
+    assert!(close(bev_iou(&low, &high), 1.0) && close(iou_3d(&low, &high), 1.0 / 3.0));
+}
+
+#[test]
+fn average_precision_of_a_hand_made_list_equals_the_hand_computed_figure() {
+    let truth = vec![
+        boxed([0.0, 0.0, 0.5], [4.0, 2.0, 1.5], 0.0),
+        boxed([10.0, 0.0, 0.5], [4.0, 2.0, 1.5], 0.0),
+        boxed([20.0, 0.0, 0.5], [4.0, 2.0, 1.5], 0.0),
+    ];
+    let scored = |b: Box3, score: f32| Box3 { score, ..b };
+    let frame = BoxFrame {
+        predicted: vec![
+            scored(truth[0], 0.9),                                      // hit
+            scored(boxed([30.0, 0.0, 0.5], [4.0, 2.0, 1.5], 0.0), 0.8), // miss
+            scored(truth[1], 0.7),                                      // hit
+        ],
+        truth: truth.clone(),
+        truth_points: vec![100; 3],
+        ignore: Vec::new(),
+    };
+    // Precision 1 up to recall 1/3 (13 of the 40 points), 2/3 up to 2/3 (13 more), 0 beyond.
+    let want = (13.0 * 1.0 + 13.0 * 2.0 / 3.0) / 40.0;
+    let ap = average_precision(std::slice::from_ref(&frame), 1, Overlap::Bev, 0.7).unwrap();
+    assert!(close(ap, want), "{ap} vs {want}");
+    assert!(close(
+        recall(std::slice::from_ref(&frame), 1, Overlap::Bev, 0.5).unwrap(),
+        2.0 / 3.0
+    ));
+    // The missed box in an ignore region, the unfound truth box with 4 points: neither
+    // counts, so every counted truth box is found and nothing is wrong.
+    let lenient = BoxFrame {
+        ignore: vec![boxed([30.0, 0.0, 0.5], [6.0, 6.0, 3.0], 0.0)],
+        truth_points: vec![100, 100, 4],
+        ..frame
+    };
+    assert!(close(
+        average_precision(&[lenient], 1, Overlap::ThreeD, 0.7).unwrap(),
+        1.0
+    ));
+    assert_eq!(average_precision(&[], 1, Overlap::Bev, 0.5), None, "no truth, no AP");
+}
+
+#[test]
+fn nms_keeps_the_best_of_each_overlapping_group_per_class() {
+    let b = |x: f32, score: f32, class: u16| Box3 {
+        score,
+        class,
+        ..boxed([x, 0.0, 0.5], [4.0, 2.0, 1.5], 0.0)
+    };
+    let kept = nms(&[b(0.0, 0.6, 1), b(0.5, 0.9, 1), b(0.2, 0.8, 6), b(10.0, 0.3, 1)], 0.1);
+    let got: Vec<(f32, u16)> = kept.iter().map(|k| (k.center[0], k.class)).collect();
+    assert_eq!(got, vec![(0.5, 1), (0.2, 6), (10.0, 1)]);
+}
+
+/// Points on the side faces and roof of `b`, spaced `step` metres, keeping
+/// the faces whose outward normal points to the sensor at the origin when
+/// `visible_only`; every 100th point moved 3 m off as a stray.
+fn sample_surface(b: &Box3, step: f32, visible_only: bool) -> Vec<[f32; 3]> {
+    let (c, s) = (b.yaw.cos(), b.yaw.sin());
+    let to_world = |u: f32, v: f32, w: f32| {
+        [
+            b.center[0] + c * u - s * v,
+            b.center[1] + s * u + c * v,
+            b.center[2] + w,
+        ]
+    };
+    let (hl, hw, hh) = (b.size[0] / 2.0, b.size[1] / 2.0, b.size[2] / 2.0);
+    let mut out = Vec::new();
+    // (fixed axis, value, outward normal in box frame)
+    for (axis, value) in [(0, hl), (0, -hl), (1, hw), (1, -hw)] {
+        let normal = if axis == 0 {
+            [value.signum(), 0.0]
+        } else {
+            [0.0, value.signum()]
+        };
+        let n_world = [c * normal[0] - s * normal[1], s * normal[0] + c * normal[1]];
+        let face = to_world(
+            if axis == 0 { value } else { 0.0 },
+            if axis == 1 { value } else { 0.0 },
+            0.0,
+        );
+        if visible_only && n_world[0] * face[0] + n_world[1] * face[1] >= 0.0 {
+            continue;
+        }
+        let span = if axis == 0 { hw } else { hl };
+        let mut t = -span;
+        while t <= span {
+            let mut h = -hh;
+            while h <= hh {
+                let (u, v) = if axis == 0 { (value, t) } else { (t, value) };
+                out.push(to_world(u, v, h));
+                h += step;
+            }
+            t += step;
+        }
+    }
+    for (i, p) in out.iter_mut().enumerate() {
+        if i % 100 == 50 {
+            p[0] += 3.0;
+        }
+    }
+    out
+}
+
+fn yaw_error(a: f32, b: f32) -> f32 {
+    let d = (a - b).rem_euclid(std::f32::consts::PI);
+    d.min(std::f32::consts::PI - d)
+}
+
+#[test]
+fn box_fitting_recovers_centre_size_and_yaw_from_full_and_one_sided_views() {
+    let car = boxed([12.0, 4.0, 0.8], [4.2, 1.8, 1.55], 0.5);
+    let typical = typical_size("car");
+    for visible_only in [false, true] {
+        let points = sample_surface(&car, 0.1, visible_only);
+        let fitted = fit_box(&points, FitMode::Oriented, typical, None).unwrap();
+        let what = if visible_only { "one-sided" } else { "full" };
+        let offset = ((fitted.center[0] - car.center[0]).powi(2) + (fitted.center[1] - car.center[1]).powi(2)).sqrt();
+        assert!(offset < 0.2, "{what}: centre off by {offset} m: {fitted:?}");
+        assert!((fitted.center[2] - car.center[2]).abs() < 0.1, "{what}: {fitted:?}");
+        for a in 0..3 {
+            assert!(
+                (fitted.size[a] - car.size[a]).abs() < 0.2,
+                "{what}: size {a}: {fitted:?}"
+            );
+        }
+        let dyaw = yaw_error(fitted.yaw, car.yaw).to_degrees();
+        assert!(dyaw < 2.0, "{what}: yaw off by {dyaw}°");
+        assert!(bev_iou(&fitted, &car) > 0.8, "{what}: IoU {}", bev_iou(&fitted, &car));
+    }
+    // Only the rear face seen (a car straight ahead): the typical length grows away from the sensor.
+    let ahead = boxed([15.0, 0.0, 0.8], [4.2, 1.8, 1.55], 0.0);
+    let rear: Vec<[f32; 3]> = sample_surface(&ahead, 0.1, true)
+        .into_iter()
+        .filter(|p| p[0] < 13.0)
+        .collect();
+    let fitted = fit_box(&rear, FitMode::Oriented, typical, None).unwrap();
+    assert!(yaw_error(fitted.yaw, 0.0).to_degrees() < 2.0, "{fitted:?}");
+    assert!(
+        (fitted.center[0] - 15.0).abs() < 0.2 && (fitted.size[0] - 4.2).abs() < 0.05,
+        "{fitted:?}"
+    );
+    // The gap under a car: no points below 0.3 m, the ground at 0 known; the box reaches it.
+    let raised: Vec<[f32; 3]> = sample_surface(&car, 0.1, true)
+        .into_iter()
+        .filter(|p| p[2] > 0.3)
+        .collect();
+    let fitted = fit_box(&raised, FitMode::Oriented, typical, Some(0.02)).unwrap();
+    assert!(
+        (fitted.center[2] - 0.8).abs() < 0.05 && (fitted.size[2] - 1.55).abs() < 0.1,
+        "{fitted:?}"
+    );
+    // Axis-aligned (indoor): yaw 0, the points' extent.
+    let table = boxed([2.0, 1.0, 0.4], [1.2, 0.8, 0.8], 0.0);
+    let fitted = fit_box(&sample_surface(&table, 0.05, false), FitMode::AxisAligned, None, None).unwrap();
+    assert_eq!(fitted.yaw, 0.0);
+    assert!(
+        (fitted.size[0] - 1.2).abs() < 0.1 && (fitted.size[1] - 0.8).abs() < 0.1,
+        "{fitted:?}"
+    );
+}
+
+#[test]
+fn a_segment_of_two_parked_cars_is_split_where_its_footprint_has_a_gap() {
+    let first = boxed([10.0, 5.0, 0.8], [4.2, 1.8, 1.55], 0.0);
+    let second = boxed([14.8, 5.0, 0.8], [4.2, 1.8, 1.55], 0.0); // 0.6 m behind the first
+                                                                 // The surfaces with the strays that fall inside the boxes (inside a car's
+                                                                 // footprint, away from its faces: a piece of their own, which joins its car).
+    let on = |b: &Box3| {
+        let grown = Box3 {
+            size: b.size.map(|s| s + 0.05),
+            ..*b
+        };
+        sample_surface(b, 0.1, false)
+            .into_iter()
+            .filter(move |p| lidarflow::detect::iou::contains(&grown, *p))
+    };
+    let mut points: Vec<[f32; 3]> = on(&first).collect();
+    let n_first = points.len();
+    points.extend(on(&second));
+    let n = points.len();
+    let (x, y): (Vec<f32>, Vec<f32>) = points.iter().map(|p| (p[0], p[1])).unzip();
+    let semantic = vec![1u16; n];
+    let segment = vec![7u32; n]; // one segment holds both
+    let (instance, objects) = instances_of(&x, &y, &semantic, &segment, |c| c == 1, InstanceConfig::default());
+    let sizes: Vec<usize> = objects.iter().map(|o| o.points.len()).collect();
+    assert_eq!(
+        objects.len(),
+        2,
+        "split in two: {sizes:?} of {n_first} + {}",
+        n - n_first
+    );
+    assert!(instance[..n_first].iter().all(|&i| i == instance[0]));
+    assert!(instance[n_first..].iter().all(|&i| i == instance[n_first]));
+    assert_ne!(instance[0], instance[n_first]);
+    assert!(objects.iter().all(|o| o.class == 1 && o.score == 1.0));
+    // Touching (no gap), they stay one object; a stuff class makes none.
+    let (_, joined) = instances_of(
+        &x,
+        &y,
+        &semantic,
+        &segment,
+        |c| c == 1,
+        InstanceConfig {
+            cell: 1.0,
+            min_points: 10,
+        },
+    );
+    assert_eq!(joined.len(), 1);
+    let (none, stuff) = instances_of(&x, &y, &semantic, &segment, |_| false, InstanceConfig::default());
+    assert!(stuff.is_empty() && none.iter().all(|&i| i == 0));
+}
