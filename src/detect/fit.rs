@@ -63,11 +63,11 @@ fn turned(points: &[Point2<f64>], yaw: f64) -> (Vec<f64>, Vec<f64>) {
 /// How closely the points hug the edges of their trimmed rectangle at `yaw`
 /// (larger is better).
 fn closeness(points: &[Point2<f64>], yaw: f64) -> f64 {
-    let (mut u, mut v) = turned(points, yaw);
+    let (u, v) = turned(points, yaw);
     let (u0, u1) = trimmed_bounds(&mut u.clone());
     let (v0, v1) = trimmed_bounds(&mut v.clone());
-    u.iter_mut()
-        .zip(v.iter_mut())
+    u.iter()
+        .zip(&v)
         .map(|(a, b)| {
             let du = (*a - u0).abs().min((u1 - *a).abs());
             let dv = (*b - v0).abs().min((v1 - *b).abs());

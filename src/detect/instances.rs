@@ -37,6 +37,15 @@ pub struct Instance {
     pub points: Vec<u32>,
 }
 
+/// Bird's-eye centre of the points `members` of columns `x`, `y`.
+pub fn centre_of(members: &[u32], x: &[f32], y: &[f32]) -> (f32, f32) {
+    let n = members.len().max(1) as f32;
+    let (sx, sy) = members
+        .iter()
+        .fold((0.0, 0.0), |(sx, sy), &p| (sx + x[p as usize], sy + y[p as usize]));
+    (sx / n, sy / n)
+}
+
 /// The pieces of `points` whose bird's-eye cells touch, largest first; a
 /// piece under `min_points` joins the piece whose centre is nearest.
 fn split_by_gaps(points: &[u32], x: &[f32], y: &[f32], config: InstanceConfig) -> Vec<Vec<u32>> {

@@ -7,7 +7,7 @@ use crate::frame::Box3;
 
 /// The box's footprint corners, counter-clockwise.
 pub fn bev_corners(b: &Box3) -> [Point2<f64>; 4] {
-    let pose = Isometry2::new(Vector2::new(b.center[0] as f64, b.center[1] as f64), b.yaw as f64);
+    let pose = bev_pose(b);
     let (hl, hw) = (b.size[0] as f64 / 2.0, b.size[1] as f64 / 2.0);
     [(hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw)].map(|(x, y)| pose * Point2::new(x, y))
 }
@@ -96,14 +96,31 @@ pub fn iou_3d(a: &Box3, b: &Box3) -> f64 {
     }
 }
 
+/// The box's footprint pose: centre and yaw in bird's-eye view.
+fn bev_pose(b: &Box3) -> Isometry2<f64> {
+    Isometry2::new(Vector2::new(b.center[0] as f64, b.center[1] as f64), b.yaw as f64)
+}
+
+/// Whether a point, in the frame of `pose` (the footprint's), lies in the box.
+fn holds(b: &Box3, pose: &Isometry2<f64>, p: [f32; 3]) -> bool {
+    let local = pose.inverse_transform_point(&Point2::new(p[0] as f64, p[1] as f64));
+    (p[2] - b.center[2]).abs() <= b.size[2] / 2.0
+        && local.x.abs() <= b.size[0] as f64 / 2.0
+        && local.y.abs() <= b.size[1] as f64 / 2.0
+}
+
 /// Whether the footprint of `b` holds the point (x, y).
 pub fn bev_contains(b: &Box3, x: f32, y: f32) -> bool {
-    let pose = Isometry2::new(Vector2::new(b.center[0] as f64, b.center[1] as f64), b.yaw as f64);
-    let local = pose.inverse_transform_point(&Point2::new(x as f64, y as f64));
-    local.x.abs() <= b.size[0] as f64 / 2.0 && local.y.abs() <= b.size[1] as f64 / 2.0
+    holds(b, &bev_pose(b), [x, y, b.center[2]])
 }
 
 /// Whether the box holds the point.
 pub fn contains(b: &Box3, p: [f32; 3]) -> bool {
-    (p[2] - b.center[2]).abs() <= b.size[2] / 2.0 && bev_contains(b, p[0], p[1])
+    holds(b, &bev_pose(b), p)
+}
+
+/// How many of the points (columns) the box holds; its pose is built once.
+pub fn count_inside(b: &Box3, x: &[f32], y: &[f32], z: &[f32]) -> usize {
+    let pose = bev_pose(b);
+    (0..x.len()).filter(|&i| holds(b, &pose, [x[i], y[i], z[i]])).count()
 }

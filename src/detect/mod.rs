@@ -71,7 +71,7 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
             .partial_views
             .then(|| classes.get(object.class).and_then(|c| typical_size(&c.name)))
             .flatten();
-        let (cx, cy) = centroid(&points);
+        let (cx, cy) = instances::centre_of(&object.points, &p.x, &p.y);
         let Some(mut b) = fit_box(&points, config.mode, typical, ground.height_near(cx, cy)) else {
             continue;
         };
@@ -86,11 +86,4 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
     frame.annotations.boxes = nms(&boxes, config.nms);
     frame.annotations.instance = Some(instance);
     Ok(())
-}
-
-/// Bird's-eye centre of some points.
-fn centroid(points: &[[f32; 3]]) -> (f32, f32) {
-    let n = points.len().max(1) as f32;
-    let (sx, sy) = points.iter().fold((0.0, 0.0), |(sx, sy), p| (sx + p[0], sy + p[1]));
-    (sx / n, sy / n)
 }

@@ -3,7 +3,7 @@
 //! [`MIN_POINTS`] points, and predictions inside an ignore region (KITTI's
 //! `DontCare`) or matching only such a truth box, neither count nor penalise.
 
-use crate::detect::iou::{bev_contains, bev_iou, contains, iou_3d};
+use crate::detect::iou::{bev_contains, bev_iou, count_inside, iou_3d};
 use crate::frame::{Box3, Frame};
 
 /// Truth boxes with fewer points than this are not counted.
@@ -31,15 +31,7 @@ impl BoxFrame {
     pub fn of(predicted: &[Box3], truth: &Frame) -> Option<Self> {
         let gt = truth.truth.as_ref().filter(|gt| !gt.boxes.is_empty())?;
         let p = &truth.points;
-        let truth_points = gt
-            .boxes
-            .iter()
-            .map(|b| {
-                (0..truth.len())
-                    .filter(|&i| contains(b, [p.x[i], p.y[i], p.z[i]]))
-                    .count()
-            })
-            .collect();
+        let truth_points = gt.boxes.iter().map(|b| count_inside(b, &p.x, &p.y, &p.z)).collect();
         Some(Self {
             predicted: predicted.to_vec(),
             truth: gt.boxes.clone(),

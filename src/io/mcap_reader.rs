@@ -129,16 +129,11 @@ impl ChannelRole {
 /// and a bad one is reported when it is attached).
 fn stamp_of(role: ChannelRole, data: &[u8]) -> Option<u64> {
     let stamp = match role {
-        ChannelRole::TruthCloud(CloudFormat::Ros2) | ChannelRole::OwnCloud(CloudFormat::Ros2) => {
-            super::ros::parse_pointcloud2_cdr(data).ok()?.stamp_ns
-        }
+        ChannelRole::TruthCloud(CloudFormat::Ros2)
+        | ChannelRole::OwnCloud(CloudFormat::Ros2)
+        | ChannelRole::OwnDetections => super::ros::header_stamp_cdr(data).ok()?,
         ChannelRole::TruthCloud(CloudFormat::Ros1) | ChannelRole::OwnCloud(CloudFormat::Ros1) => {
-            super::ros::parse_pointcloud2_ros1(data).ok()?.stamp_ns
-        }
-        ChannelRole::OwnDetections => {
-            super::ros::parse_detection3d_array_cdr(data, &ClassTable::default())
-                .ok()?
-                .0
+            super::ros::header_stamp_ros1(data).ok()?
         }
         ChannelRole::TruthBoxes | ChannelRole::TruthIgnore | ChannelRole::OwnBoxes => {
             let update = <foxglove::SceneUpdate as prost::Message>::decode(data).ok()?;

@@ -73,21 +73,41 @@ fn parse_body<'a>(r: &mut impl WireRead<'a>, stamp_ns: u64) -> Result<PointCloud
     })
 }
 
+/// The stamp of the `std_msgs/Header` at the reader, ns (ROS 1 headers begin with a sequence number).
+fn read_stamp<'a>(r: &mut impl WireRead<'a>, ros1: bool) -> Result<u64> {
+    let sec = if ros1 {
+        r.u32()?; // seq
+        r.u32()? as i64
+    } else {
+        r.i32()? as i64
+    };
+    let nsec = r.u32()?;
+    Ok(stamp_ns(sec, nsec))
+}
+
+/// The header stamp of a ROS 2 (CDR) message that begins with a
+/// `std_msgs/Header` (PointCloud2, Detection3DArray), without reading the rest.
+pub fn header_stamp_cdr(data: &[u8]) -> Result<u64> {
+    read_stamp(&mut CdrReader::new(data)?, false)
+}
+
+/// [`header_stamp_cdr`] for a ROS 1 message.
+pub fn header_stamp_ros1(data: &[u8]) -> Result<u64> {
+    read_stamp(&mut Ros1Reader::new(data), true)
+}
+
 /// Parse a ROS 2 (CDR) PointCloud2.
 pub fn parse_pointcloud2_cdr(data: &[u8]) -> Result<PointCloud2<'_>> {
     let mut r = CdrReader::new(data)?;
-    let sec = r.i32()?;
-    let nsec = r.u32()?;
-    parse_body(&mut r, stamp_ns(sec as i64, nsec))
+    let stamp = read_stamp(&mut r, false)?;
+    parse_body(&mut r, stamp)
 }
 
 /// Parse a ROS 1 PointCloud2.
 pub fn parse_pointcloud2_ros1(data: &[u8]) -> Result<PointCloud2<'_>> {
     let mut r = Ros1Reader::new(data);
-    let _seq = r.u32()?;
-    let sec = r.u32()?;
-    let nsec = r.u32()?;
-    parse_body(&mut r, stamp_ns(sec as i64, nsec))
+    let stamp = read_stamp(&mut r, true)?;
+    parse_body(&mut r, stamp)
 }
 
 fn header(w: &mut WireWriter, stamp_ns: u64, frame_id: &str) {
@@ -184,10 +204,9 @@ pub fn write_detection3d_array_cdr(stamp_ns: u64, frame_id: &str, boxes: &[Box3]
 pub fn parse_detection3d_array_cdr(data: &[u8], classes: &ClassTable) -> Result<(u64, Vec<Box3>)> {
     let mut r = CdrReader::new(data)?;
     let read_header = |r: &mut CdrReader<'_>| -> Result<u64> {
-        let sec = r.i32()?;
-        let nsec = r.u32()?;
-        r.string()?;
-        Ok(stamp_ns(sec as i64, nsec))
+        let stamp = read_stamp(r, false)?;
+        r.string()?; // frame id
+        Ok(stamp)
     };
     let stamp = read_header(&mut r)?;
     // A detection is at least its header, one hypothesis and two poses: 400 bytes.
