@@ -27,7 +27,12 @@ fn main() {
     let mut frame = Frame::new(0, 0, "velo_link", cloud);
     lidarflow::geometry::annotate(&mut frame, Default::default());
     let a = &frame.annotations;
-    let prediction = model.predict(&frame.points, a.normals.as_deref(), a.curvature.as_deref());
+    let prediction = model.predict(
+        &frame.points,
+        frame.sensor_origin,
+        a.normals.as_deref(),
+        a.curvature.as_deref(),
+    );
     let mut counts = vec![0usize; classes.len()];
     for &c in &prediction.semantic {
         counts[c as usize] += 1;

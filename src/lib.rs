@@ -30,6 +30,7 @@ pub mod detect;
 pub mod dist;
 pub mod error;
 pub mod eval;
+pub mod filter;
 pub mod frame;
 pub mod geometry;
 pub mod io;

@@ -138,13 +138,16 @@ fn object_layout_with_semantic_labels_and_missing_files() {
     let out = root.join("out.mcap");
     let report = convert(root, &out, LabelCount::Count(2), 1).unwrap();
     assert_eq!((report.frames, report.with_boxes, report.with_labels), (2, 1, 1));
+    // The object benchmark has no times: stamped at 10 Hz, said once.
+    assert!(report.warnings[0].contains("10 Hz"), "{:?}", report.warnings);
+    let frame_warnings = &report.warnings[1..];
     assert_eq!(
-        report.warnings.len(),
+        frame_warnings.len(),
         2,
         "frame 1 has neither label_2/calib nor .label: {:?}",
         report.warnings
     );
-    assert!(report.warnings[0].contains("000001") && report.warnings[0].contains("without boxes"));
+    assert!(frame_warnings[0].contains("000001") && frame_warnings[0].contains("without boxes"));
     let frames = read_back(&out);
     let classes = ClassTable::default();
     let t = frames[0].truth.as_ref().unwrap();
@@ -221,4 +224,63 @@ fn no_return_padding_is_dropped_and_the_rest_kept_in_order() {
     assert_eq!(index, vec![0, 2]);
     assert_eq!(kept.z, vec![3.0, -1.5]);
     assert_eq!(kept.intensity, vec![0.5, 0.25]);
+}
+
+/// A SemanticKITTI root converts every sequence, a log each; `--sequences`
+/// chooses; a sequence without times.txt is stamped at 10 Hz with a warning.
+#[test]
+fn every_sequence_of_a_semantic_kitti_root_becomes_its_own_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("kitti");
+    for (seq, frames) in [("00", 2), ("03", 3), ("07", 1)] {
+        let velodyne = root.join(format!("sequences/{seq}/velodyne"));
+        std::fs::create_dir_all(&velodyne).unwrap();
+        for f in 0..frames {
+            write_bin(
+                &velodyne.join(format!("{f:06}.bin")),
+                &[[1.0, 2.0, 3.0, 0.5], [4.0, 5.0, 6.0, 0.25]],
+            );
+        }
+        if seq != "07" {
+            let times: String = (0..frames).map(|f| format!("{:.6}\n", 0.125 * f as f64)).collect();
+            write(&root.join(format!("sequences/{seq}/times.txt")), &times);
+        }
+    }
+    let out = dir.path().join("log.mcap");
+    let logs = lidarflow::convert::kitti::convert_all(&root, &out, LabelCount::Count(0), 0, None).unwrap();
+    let names: Vec<String> = logs
+        .iter()
+        .map(|(p, _)| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["log-00.mcap", "log-03.mcap", "log-07.mcap"]);
+    let frames: Vec<usize> = logs.iter().map(|(p, _)| read_back(p).len()).collect();
+    assert_eq!(frames, [2, 3, 1]);
+    let seq03 = read_back(&logs[1].0);
+    assert_eq!(
+        seq03[2].stamp_ns - seq03[0].stamp_ns,
+        250_000_000,
+        "stamps from times.txt"
+    );
+    assert!(logs[1].1.warnings.is_empty());
+    assert!(
+        logs[2]
+            .1
+            .warnings
+            .iter()
+            .any(|w| w.contains("times.txt") && w.contains("10 Hz")),
+        "{:?}",
+        logs[2].1.warnings
+    );
+    // One chosen sequence is written to `out` itself.
+    let one = dir.path().join("one.mcap");
+    let chosen = ["03".to_string()];
+    let logs = lidarflow::convert::kitti::convert_all(&root, &one, LabelCount::Count(0), 0, Some(&chosen)).unwrap();
+    assert_eq!(logs.len(), 1);
+    assert_eq!(logs[0].0, one);
+    assert_eq!(read_back(&one).len(), 3);
+    let wrong = ["05".to_string()];
+    let err = lidarflow::convert::kitti::convert_all(&root, &one, LabelCount::Count(0), 0, Some(&wrong))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no sequence 05") && err.contains("00, 03, 07"), "{err}");
 }

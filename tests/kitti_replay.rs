@@ -9,7 +9,7 @@ use std::process::Command;
 
 use common::{check_with_python, python_ready, root, shared_data};
 use lidarflow::io::mcap_reader::{McapReader, ReadOptions};
-use lidarflow::pipeline::{BuildContext, PipelineFile};
+use lidarflow::pipeline::PipelineFile;
 
 fn read_bin(path: &Path) -> Vec<[f32; 4]> {
     let bytes = std::fs::read(path).unwrap();
@@ -42,13 +42,7 @@ fn kitti_frames_round_trip_through_replay() {
     file.set(&format!("sink.path={}", output.display())).unwrap();
     file.set(&format!("rerun.save={}", dir.path().join("kitti.rrd").display()))
         .unwrap();
-    let report = file
-        .build(&BuildContext::default())
-        .unwrap()
-        .run(&Default::default())
-        .unwrap()
-        .into_result()
-        .unwrap();
+    let report = common::run_to_end(&file);
     assert_eq!(report.node("sink").unwrap().frames_in, 2);
 
     let verdict = check_with_python(&[Path::new("replay"), &input, &output]);

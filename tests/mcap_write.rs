@@ -89,6 +89,7 @@ fn labelled_frame() -> Frame {
         input_points: 5,
         kept: Some(vec![0, 1, 3, 4]),
         dropped: vec![[f32::NAN, 1.0, f32::NAN, 3.0]],
+        voxels: None,
     };
     frame.annotations = Annotations {
         semantic: Some(vec![1, 9, 13, 6]),

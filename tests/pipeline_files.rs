@@ -1,6 +1,8 @@
 //! Pipeline files: every kind of mistake is reported with its file, line and key.
 
-use lidarflow::pipeline::{pipeline_schema, BuildContext, PipelineFile};
+mod common;
+
+use lidarflow::pipeline::{pipeline_schema, PipelineFile};
 
 const GOOD: &str = r#"
 [pipeline]
@@ -178,13 +180,7 @@ fn set_overrides_are_typed_by_their_parameter() {
 fn a_set_pipeline_runs_with_its_overrides() {
     let mut file = PipelineFile::parse(GOOD, "t.toml").unwrap();
     file.set("source.frames=11").unwrap();
-    let report = file
-        .build(&BuildContext::default())
-        .unwrap()
-        .run(&Default::default())
-        .unwrap()
-        .into_result()
-        .unwrap();
+    let report = common::run_to_end(&file);
     assert_eq!(report.node("sink").unwrap().frames_in, 11);
     assert_eq!(report.node("sink").unwrap().op, "null-sink");
 }
@@ -307,4 +303,34 @@ fn optional_parameters_stay_unset_until_given() {
         .unwrap()
         .to_string();
     assert!(e.contains("expand.k") && e.contains("out of range"), "{e}");
+}
+
+#[test]
+fn the_zenoh_table_is_set_once_and_a_single_value_is_a_list_of_one() {
+    let mut file = PipelineFile::parse(&format!("[zenoh]\nmode = \"client\"\n{GOOD}"), "t.toml").unwrap();
+    file.set("zenoh.connect=tcp/127.0.0.1:7447").unwrap();
+    let resolved = file.resolve().unwrap();
+    assert_eq!(resolved.zenoh.mode, "client");
+    assert_eq!(resolved.zenoh.connect, vec!["tcp/127.0.0.1:7447".to_string()]);
+    assert_eq!(resolved.zenoh.listen, Vec::<String>::new());
+    assert!(!resolved.zenoh.scouting);
+    // The same in the file: a string where a list is wanted.
+    let text = format!("[zenoh]\nlisten = \"tcp/127.0.0.1:7448\"\n{GOOD}");
+    let resolved = PipelineFile::parse(&text, "t.toml").unwrap().resolve().unwrap();
+    assert_eq!(resolved.zenoh.listen, vec!["tcp/127.0.0.1:7448".to_string()]);
+    // Mistakes are located like any other.
+    let mut file = PipelineFile::parse(GOOD, "t.toml").unwrap();
+    file.set("zenoh.scouting=maybe").unwrap();
+    let message = file.resolve().err().unwrap().to_string();
+    assert!(
+        message.contains("--set zenoh.scouting=maybe") && message.contains("bool"),
+        "{message}"
+    );
+    let message = PipelineFile::parse(&format!("[zenoh]\nconnect = 7\n{GOOD}"), "t.toml")
+        .unwrap()
+        .resolve()
+        .err()
+        .unwrap()
+        .to_string();
+    assert_located(&message, 2, "zenoh.connect");
 }

@@ -8,7 +8,7 @@ mod common;
 use std::process::Command;
 use std::sync::Arc;
 
-use lidarflow::ops::{RerunSink, RerunTarget};
+use lidarflow::ops::{Layer, RerunSink, RerunTarget, DEFAULT_DISPLAY_VOXEL};
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::{ClassTable, Sink};
 
@@ -30,7 +30,23 @@ fn rerun_cli() -> Option<()> {
 }
 
 #[test]
-fn a_recorded_drive_verifies_and_holds_what_was_logged() {
+fn a_recorded_drive_with_every_layer_and_point_verifies_and_holds_what_was_logged() {
+    record_and_check(
+        &Layer::ALL.map(|(_, l)| l),
+        &["prediction", "truth_points", "segments", "clusters"],
+        0.0,
+    );
+}
+
+#[test]
+fn the_default_layers_log_one_point_per_display_voxel_and_the_boxes_and_nothing_else() {
+    record_and_check(&Layer::DEFAULT, &["prediction"], DEFAULT_DISPLAY_VOXEL);
+}
+
+/// Log three simulated frames with `layers`, one point per `display_voxel`
+/// (0: every point); check the file holds exactly the point layers `expected`
+/// names, with the points and classes of the points shown.
+fn record_and_check(layers: &[Layer], expected: &[&str], display_voxel: f32) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("drive.rrd");
     let classes = Arc::new(ClassTable::default());
@@ -41,7 +57,10 @@ fn a_recorded_drive_verifies_and_holds_what_was_logged() {
         },
         &classes,
     );
-    let mut sink = RerunSink::create("lidarflow-test", RerunTarget::Save(path.clone()), classes.clone()).unwrap();
+    let mut sink = RerunSink::create("lidarflow-test", RerunTarget::Save(path.clone()), classes.clone())
+        .unwrap()
+        .with_layers(layers)
+        .with_display_voxel(display_voxel);
     let mut frames = Vec::new();
     for k in 0..3 {
         let mut f = sim.frame(k);
@@ -63,13 +82,26 @@ fn a_recorded_drive_verifies_and_holds_what_was_logged() {
         }
         h
     };
+    // The points shown: the first of each display voxel, or all.
+    let shown = |f: &lidarflow::Frame| -> Vec<usize> {
+        if display_voxel == 0.0 {
+            return (0..f.len()).collect();
+        }
+        let inverse = 1.0 / display_voxel as f64;
+        let mut seen = std::collections::HashSet::new();
+        (0..f.len())
+            .filter(|&i| seen.insert(f.points.position(i).map(|c| (c as f64 * inverse).floor() as i64)))
+            .collect()
+    };
+    let of = |column: &[u16], f: &lidarflow::Frame| -> Vec<u16> { shown(f).iter().map(|&i| column[i]).collect() };
     let expected = serde_json::json!({
+        "layers": expected,
         "frames": frames.iter().map(|f| serde_json::json!({
             "seq": f.seq,
             "stamp_ns": f.stamp_ns,
-            "points": f.len(),
-            "class_histogram": histogram(f.annotations.semantic.as_ref().unwrap()),
-            "truth_histogram": histogram(f.truth.as_ref().unwrap().semantic.as_ref().unwrap()),
+            "points": shown(f).len(),
+            "class_histogram": histogram(&of(f.annotations.semantic.as_ref().unwrap(), f)),
+            "truth_histogram": histogram(&of(f.truth.as_ref().unwrap().semantic.as_ref().unwrap(), f)),
             "truth_boxes": f.truth.as_ref().unwrap().boxes.len(),
             "segments": f.annotations.segments.len(),
         })).collect::<Vec<_>>(),
@@ -88,4 +120,25 @@ fn a_recorded_drive_verifies_and_holds_what_was_logged() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("\"frames\": 3"));
+}
+
+/// The README's demo command writes a recording a user can open: its size with
+/// the default layers is printed and kept under 60 MB.
+#[test]
+fn the_demo_recording_of_50_frames_fits_in_60_mb() {
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("demo.rrd");
+    let mut file = lidarflow::pipeline::PipelineFile::load(&common::root().join("pipelines/demo.toml")).unwrap();
+    for set in [
+        format!("sink.path={}", dir.path().join("demo.mcap").display()),
+        format!("rerun.save={}", rrd.display()),
+        format!("segment.model={}", common::root().join("models/sim-range-20").display()),
+    ] {
+        file.set(&set).unwrap();
+    }
+    let report = common::run_to_end(&file);
+    assert_eq!(report.node("rerun").unwrap().frames_out, 50);
+    let mb = std::fs::metadata(&rrd).unwrap().len() as f64 / 1e6;
+    println!("demo.rrd, 50 frames, default layers: {mb:.1} MB");
+    assert!(mb < 60.0, "demo.rrd is {mb:.1} MB");
 }

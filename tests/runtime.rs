@@ -201,7 +201,10 @@ fn stop_request_mid_run_drains_in_flight_frames_and_finishes_sinks() {
     sink.stop_after = Some((40, stop.clone()));
     p.sink("sink", "stage", sink);
     let report = p
-        .run(&RunOptions { stop, progress: false })
+        .run(&RunOptions {
+            stop,
+            ..RunOptions::default()
+        })
         .unwrap()
         .into_result()
         .unwrap();

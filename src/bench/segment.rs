@@ -80,7 +80,7 @@ pub fn run(b: &SegmentBench) -> Result<String> {
         let mut times = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
         for run in 0..=b.runs {
             let t0 = Instant::now();
-            let image = model.card.view.project(&frame.points);
+            let image = model.card.view.project(&frame.points, frame.sensor_origin);
             let features = image.features(&frame.points, Some(&normals), Some(&curvature));
             let t1 = Instant::now();
             let (class, score) = model.classify_pixels(&image, features);

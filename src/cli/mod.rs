@@ -42,6 +42,11 @@ enum Command {
         /// Never show a progress bar.
         #[arg(long)]
         no_progress: bool,
+        /// Print a one-line status on stderr this often (`5s`, `500ms`; `off`
+        /// for never): frames in/out per node, drops, median time. Default: every
+        /// 5 s for a live source (Zenoh, a collector) when stderr is a terminal.
+        #[arg(long, value_name = "INTERVAL", value_parser = parse_status_interval)]
+        status: Option<StatusInterval>,
     },
     /// List every operator with its parameters, defaults and docs.
     Ops,
@@ -133,6 +138,10 @@ enum ConvertCommand {
         /// Seed of the weak-label sampling.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Of a SemanticKITTI root, only these sequences (default: every one, a
+        /// log each: OUT-NN.mcap when there are several).
+        #[arg(long, value_delimiter = ',', value_name = "NN,NN")]
+        sequences: Option<Vec<String>>,
     },
 }
 
@@ -297,7 +306,8 @@ fn execute(command: Command) -> Result<ExitCode> {
             sets,
             metrics,
             no_progress,
-        } => run(&pipeline, &sets, metrics, !no_progress),
+            status,
+        } => run(&pipeline, &sets, metrics, !no_progress, status),
         Command::Ops => {
             print!("{}", pipeline::describe_ops());
             Ok(ExitCode::SUCCESS)
@@ -337,7 +347,7 @@ fn execute(command: Command) -> Result<ExitCode> {
                 "source",
                 lidarflow::io::drive_log::DriveLogWriter::create(&out, "/sim", classes)?,
             );
-            finish_run(pipeline, None, true)
+            finish_run(pipeline, None, true, None)
         }
         Command::Train(args) => {
             train::run(&args)?;
@@ -350,18 +360,21 @@ fn execute(command: Command) -> Result<ExitCode> {
                     out,
                     labels_per_frame,
                     seed,
+                    sequences,
                 },
         } => {
             let labels = lidarflow::weak_labels::LabelCount::parse(&labels_per_frame)?;
-            let report = lidarflow::convert::kitti::convert(&dir, &out, labels, seed)?;
-            println!(
-                "wrote {}: {} frames ({} with boxes, {} with point labels, {} warnings)",
-                out.display(),
-                report.frames,
-                report.with_boxes,
-                report.with_labels,
-                report.warnings.len()
-            );
+            let logs = lidarflow::convert::kitti::convert_all(&dir, &out, labels, seed, sequences.as_deref())?;
+            for (path, report) in logs {
+                println!(
+                    "wrote {}: {} frames ({} with boxes, {} with point labels, {} warnings)",
+                    path.display(),
+                    report.frames,
+                    report.with_boxes,
+                    report.with_labels,
+                    report.warnings.len()
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {
@@ -500,20 +513,60 @@ fn execute(command: Command) -> Result<ExitCode> {
     }
 }
 
-fn run(path: &std::path::Path, sets: &[String], metrics: Option<PathBuf>, progress: bool) -> Result<ExitCode> {
+fn run(
+    path: &std::path::Path,
+    sets: &[String],
+    metrics: Option<PathBuf>,
+    progress: bool,
+    status: Option<StatusInterval>,
+) -> Result<ExitCode> {
     let ctx = BuildContext::default();
     let pipeline = pipeline::load(path, sets, &ctx)?;
     tracing::info!("running pipeline '{}' from {}", pipeline.name(), path.display());
-    finish_run(pipeline, metrics, progress)
+    finish_run(pipeline, metrics, progress, status)
+}
+
+/// `--status`: an interval, or `off`.
+#[derive(Debug, Clone, Copy)]
+enum StatusInterval {
+    Every(std::time::Duration),
+    Off,
+}
+
+fn parse_status_interval(text: &str) -> std::result::Result<StatusInterval, String> {
+    if text == "off" {
+        return Ok(StatusInterval::Off);
+    }
+    let (number, unit) = match text.strip_suffix("ms") {
+        Some(n) => (n, 1e-3),
+        None => (text.strip_suffix('s').unwrap_or(text), 1.0),
+    };
+    match number.parse::<f64>() {
+        Ok(x) if x > 0.0 && x.is_finite() => Ok(StatusInterval::Every(std::time::Duration::from_secs_f64(x * unit))),
+        _ => Err(format!("'{text}': expected an interval such as 5s or 500ms, or off")),
+    }
 }
 
 /// Run a built pipeline with Ctrl-C handling, print its metrics and outputs.
-fn finish_run(pipeline: lidarflow::Pipeline, metrics: Option<PathBuf>, progress: bool) -> Result<ExitCode> {
+fn finish_run(
+    pipeline: lidarflow::Pipeline,
+    metrics: Option<PathBuf>,
+    progress: bool,
+    status: Option<StatusInterval>,
+) -> Result<ExitCode> {
     let stop = StopHandle::new();
     stop.stop_on_signals()?;
+    let terminal = std::io::stderr().is_terminal();
+    let status = match status {
+        Some(StatusInterval::Every(every)) => Some(every),
+        Some(StatusInterval::Off) => None,
+        // A live run shows it is alive; logs redirected to a file stay quiet unless asked.
+        None => (terminal && pipeline.is_live()).then(|| std::time::Duration::from_secs(5)),
+    };
     let options = RunOptions {
         stop,
-        progress: progress && std::io::stderr().is_terminal(),
+        progress: progress && terminal,
+        status,
     };
     let report = pipeline.run(&options)?;
     print!("{}", report.table());

@@ -238,16 +238,6 @@ struct Layout {
     stamps: Option<Vec<u64>>,
 }
 
-fn sorted_bins(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut bins: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| Error::file(dir, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "bin"))
-        .collect();
-    bins.sort();
-    Ok(bins)
-}
-
 /// Parse `YYYY-MM-DD HH:MM:SS.fffffffff` (raw `timestamps.txt`) to ns since the epoch.
 fn parse_datetime(s: &str) -> Option<u64> {
     let (date, time) = s.trim().split_once(' ')?;
@@ -284,23 +274,19 @@ fn find_layout(dir: &Path) -> Result<Layout> {
             Err(_) => None,
         };
         return Ok(Layout {
-            bins: sorted_bins(&dir.join("velodyne_points/data"))?,
+            bins: crate::io::files_with_extension(&dir.join("velodyne_points/data"), "bin")?,
             stamps,
         });
     }
     let velodyne = if dir.join("velodyne").is_dir() {
         dir.join("velodyne")
-    } else if dir.join("sequences").is_dir() {
-        let mut seqs: Vec<PathBuf> = std::fs::read_dir(dir.join("sequences"))
-            .map_err(|e| Error::file(dir, e))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .collect();
-        seqs.sort();
-        let first = seqs
+    } else if let Some(seqs) = sequences_of(dir)? {
+        // One log holds one sequence: `convert_all` converts every one.
+        let (name, first) = seqs
             .into_iter()
-            .find(|s| s.join("velodyne").is_dir())
+            .next()
             .ok_or_else(|| Error::Decode(format!("{}: no sequences/NN/velodyne", dir.display())))?;
-        tracing::info!("converting sequence {}", first.display());
+        tracing::info!("converting sequence {name}");
         first.join("velodyne")
     } else {
         dir.to_path_buf()
@@ -313,7 +299,7 @@ fn find_layout(dir: &Path) -> Result<Layout> {
             .map(|s| KITTI_EPOCH_NS + (s * 1e9) as u64)
             .collect()
     });
-    let bins = sorted_bins(&velodyne)?;
+    let bins = crate::io::files_with_extension(&velodyne, "bin")?;
     if bins.is_empty() {
         return Err(Error::Decode(format!("{}: no velodyne .bin files (looked in velodyne/, velodyne_points/data/, sequences/NN/velodyne/ and the folder itself)", dir.display())));
     }
@@ -333,12 +319,87 @@ pub struct ConvertReport {
     pub warnings: Vec<String>,
 }
 
-/// Convert a KITTI folder to a drive log.
+/// The sequences of an odometry / SemanticKITTI root (`sequences/NN/velodyne`),
+/// by name in order; `None` when `dir` is not such a root.
+pub fn sequences_of(dir: &Path) -> Result<Option<Vec<(String, PathBuf)>>> {
+    if !dir.join("sequences").is_dir() || dir.join("velodyne").is_dir() {
+        return Ok(None);
+    }
+    let root = dir.join("sequences");
+    let mut seqs: Vec<(String, PathBuf)> = std::fs::read_dir(&root)
+        .map_err(|e| Error::file(&root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("velodyne").is_dir())
+        .map(|p| (p.file_name().unwrap_or_default().to_string_lossy().into_owned(), p))
+        .collect();
+    seqs.sort();
+    Ok(Some(seqs))
+}
+
+/// Convert a KITTI folder: a SemanticKITTI root gives one drive log per
+/// sequence (all, or those named in `chosen`), written as `OUT-NN.mcap` next to
+/// `out` when there are several and as `out` when there is one; any other
+/// layout gives `out`. Returns each log with its report.
+pub fn convert_all(
+    dir: &Path,
+    out: &Path,
+    labels: LabelCount,
+    seed: u64,
+    chosen: Option<&[String]>,
+) -> Result<Vec<(PathBuf, ConvertReport)>> {
+    let Some(mut seqs) = sequences_of(dir)? else {
+        if chosen.is_some() {
+            return Err(Error::msg(format!(
+                "{}: --sequences needs a SemanticKITTI root (sequences/NN/velodyne)",
+                dir.display()
+            )));
+        }
+        return Ok(vec![(out.to_path_buf(), convert(dir, out, labels, seed)?)]);
+    };
+    if let Some(chosen) = chosen {
+        if let Some(missing) = chosen.iter().find(|c| !seqs.iter().any(|(name, _)| name == *c)) {
+            let names: Vec<&str> = seqs.iter().map(|(n, _)| n.as_str()).collect();
+            return Err(Error::msg(format!(
+                "{}: no sequence {missing} (sequences: {})",
+                dir.display(),
+                names.join(", ")
+            )));
+        }
+        seqs.retain(|(name, _)| chosen.contains(name));
+    }
+    if seqs.is_empty() {
+        return Err(Error::Decode(format!("{}: no sequences/NN/velodyne", dir.display())));
+    }
+    let several = seqs.len() > 1;
+    let mut logs = Vec::new();
+    for (name, seq) in &seqs {
+        let target = if several {
+            let stem = out.file_stem().unwrap_or_default().to_string_lossy();
+            out.with_file_name(format!("{stem}-{name}.mcap"))
+        } else {
+            out.to_path_buf()
+        };
+        tracing::info!("converting sequence {name} to {}", target.display());
+        let report = convert(seq, &target, labels, seed)?;
+        logs.push((target, report));
+    }
+    Ok(logs)
+}
+
+/// Convert one KITTI folder (one drive, one sequence, or a folder of sweeps) to a drive log.
 pub fn convert(dir: &Path, out: &Path, labels: LabelCount, seed: u64) -> Result<ConvertReport> {
     let classes = Arc::new(ClassTable::default());
     let layout = find_layout(dir)?;
     let mut writer = DriveLogWriter::create(out, "/kitti", classes.clone())?;
     let mut report = ConvertReport::default();
+    if layout.stamps.is_none() {
+        let w = format!(
+            "{}: no times.txt (or velodyne_points/timestamps.txt); frames stamped at 10 Hz",
+            dir.display()
+        );
+        tracing::warn!("{w}");
+        report.warnings.push(w);
+    }
     let result = (|| -> Result<()> {
         for (k, bin) in layout.bins.iter().enumerate() {
             let stem = bin.file_stem().unwrap_or_default().to_string_lossy().into_owned();

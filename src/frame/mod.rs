@@ -8,6 +8,7 @@
 
 mod classes;
 mod recorded;
+mod subset;
 
 use std::borrow::Cow;
 
@@ -92,6 +93,26 @@ pub struct InputLayout {
     /// The dropped points' own x, y, z, intensity, in input order, so outputs
     /// can repeat the input's values bit for bit.
     pub dropped: Vec<[f32; 4]>,
+    /// After voxel downsampling: which working point stands for each point of
+    /// the cloud before it, whose own values it keeps.
+    pub voxels: Option<VoxelMap>,
+}
+
+/// How a cloud before voxel downsampling maps onto the working points: outputs
+/// still write every input point, with its own values and its voxel's labels.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VoxelMap {
+    /// For each point of the cloud before downsampling (the points `kept`
+    /// names, in order), the working point standing for it, or
+    /// [`VoxelMap::REMOVED`] when a later filter removed that working point.
+    pub stands_for: Vec<u32>,
+    /// That cloud's own x, y, z and intensity.
+    pub before: [Vec<f32>; 4],
+}
+
+impl VoxelMap {
+    /// A point whose voxel a later filter removed: outputs label it 0.
+    pub const REMOVED: u32 = u32::MAX;
 }
 
 impl InputLayout {
@@ -101,14 +122,18 @@ impl InputLayout {
             input_points: n,
             kept: None,
             dropped: Vec::new(),
+            voxels: None,
         }
     }
 
     /// The four point columns in input order, dropped points with their own
     /// values; borrowed when the cloud is the input whole.
-    pub fn input_columns<'a>(&self, points: &'a PointCloud) -> [Cow<'a, [f32]>; 4] {
-        let columns = [&points.x, &points.y, &points.z, &points.intensity];
-        let mut out = columns.map(|c| self.scatter(c, f32::NAN));
+    pub fn input_columns<'a>(&'a self, points: &'a PointCloud) -> [Cow<'a, [f32]>; 4] {
+        let columns: [&'a [f32]; 4] = match &self.voxels {
+            Some(v) => [&v.before[0], &v.before[1], &v.before[2], &v.before[3]],
+            None => [&points.x, &points.y, &points.z, &points.intensity],
+        };
+        let mut out = columns.map(|c| self.scatter_kept(c, f32::NAN));
         if let Some(kept) = &self.kept {
             let mut dropped = self.dropped.iter();
             let mut next_kept = kept.iter().peekable();
@@ -126,8 +151,40 @@ impl InputLayout {
     }
 
     /// Scatter a per-working-point column back to input order, filling points
-    /// that were dropped with `fill`; borrowed when nothing was dropped.
+    /// that were dropped with `fill`; borrowed when nothing was dropped. After
+    /// voxel downsampling every point takes its voxel's value.
     pub fn scatter<'a, T: Copy>(&self, values: &'a [T], fill: T) -> Cow<'a, [T]> {
+        match &self.voxels {
+            None => self.scatter_kept(values, fill),
+            Some(v) => {
+                let before: Vec<T> = v
+                    .stands_for
+                    .iter()
+                    .map(|&w| {
+                        if w == VoxelMap::REMOVED {
+                            fill
+                        } else {
+                            values[w as usize]
+                        }
+                    })
+                    .collect();
+                Cow::Owned(self.scatter_kept(&before, fill).into_owned())
+            }
+        }
+    }
+
+    /// The input index of working point `i` (after voxel downsampling, of the
+    /// first input point its voxel stands for).
+    pub fn input_index(&self, i: u32) -> u32 {
+        let before = match &self.voxels {
+            Some(v) => v.stands_for.iter().position(|&w| w == i).map_or(i, |j| j as u32),
+            None => i,
+        };
+        self.kept.as_ref().map_or(before, |k| k[before as usize])
+    }
+
+    /// [`InputLayout::scatter`] of a column of the cloud `kept` describes.
+    fn scatter_kept<'a, T: Copy>(&self, values: &'a [T], fill: T) -> Cow<'a, [T]> {
         match &self.kept {
             None => Cow::Borrowed(values),
             Some(kept) => {
@@ -294,6 +351,10 @@ pub struct Frame {
     pub truth: Option<GroundTruth>,
     /// Ego pose in the world frame, when known.
     pub ego_pose: Option<Pose>,
+    /// Where the sensor is in the cloud's coordinates (the origin unless the
+    /// cloud was recorded in another frame, e.g. `base_link`): normals face it
+    /// and the range view is taken from it.
+    pub sensor_origin: [f32; 3],
     /// What the stages computed.
     pub annotations: Annotations,
     /// Recorded messages carried to the sinks unchanged (the input log's other
@@ -337,6 +398,7 @@ mod tests {
             input_points: 5,
             kept: Some(vec![0, 2, 3]),
             dropped: vec![[f32::NAN; 4]; 2],
+            voxels: None,
         };
         assert_eq!(*layout.scatter(&[7u16, 8, 9], 0), [7, 0, 8, 9, 0]);
         assert_eq!(*InputLayout::identity(2).scatter(&[1u32, 2], 0), [1, 2]);

@@ -30,7 +30,7 @@ pub fn annotate(frame: &mut Frame, config: GeometryConfig) {
     let p = &frame.points;
     let tree = Octree::build(&p.x, &p.y, &p.z, config.bucket);
     let graph = tree.knn_graph(config.k);
-    let s = surface(p, &graph, config.k, [0.0; 3]);
+    let s = surface(p, &graph, config.k, frame.sensor_origin);
     let a = &mut frame.annotations;
     a.knn = Some(graph);
     a.normals = Some(s.normals);

@@ -153,11 +153,10 @@ impl DriveLogWriter {
             }
         }
         if !frame.weak_labels.is_empty() {
-            let to_input = |i: u32| frame.layout.kept.as_ref().map_or(i, |k| k[i as usize]);
             let json = serde_json::json!({
                 "stamp_ns": frame.stamp_ns,
                 "frame_id": frame.frame_id,
-                "points": frame.weak_labels.iter().map(|w| to_input(w.point)).collect::<Vec<_>>(),
+                "points": frame.weak_labels.iter().map(|w| frame.layout.input_index(w.point)).collect::<Vec<_>>(),
                 "classes": frame.weak_labels.iter().map(|w| w.class).collect::<Vec<_>>(),
             });
             let id = self.out.channel(

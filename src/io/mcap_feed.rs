@@ -1,6 +1,7 @@
 //! The messages of an MCAP file, one at a time: through the chunk index when
 //! the file has a summary (only the chunks in use are held), streamed linearly
-//! when it has none. Errors name the file and the chunk offset or byte.
+//! when it has none; or of a rosbag2 SQLite bag. Errors name the file and the
+//! chunk offset or byte.
 
 use std::borrow::Cow;
 use std::collections::HashMap;
@@ -110,10 +111,15 @@ pub(crate) enum Feed {
         start: u64,
         end: u64,
     },
+    /// A rosbag2 SQLite bag ([`super::rosbag2`]), its messages as MCAP's.
+    Bag(Box<super::rosbag2::BagFeed>),
 }
 
 impl Feed {
     pub(crate) fn open(path: &Path, summary: Option<&Summary>, start: u64, end: u64) -> Result<Self> {
+        if super::rosbag2::is_bag(path) {
+            return Ok(Feed::Bag(Box::new(super::rosbag2::BagFeed::open(path, start, end)?)));
+        }
         let file = File::open(path).map_err(|e| Error::file(path, e))?;
         let file_len = file.metadata().map_err(|e| Error::file(path, e))?.len();
         match summary.filter(|s| !s.chunk_indexes.is_empty()) {
@@ -229,6 +235,7 @@ impl Feed {
                     }
                 }
             },
+            Feed::Bag(bag) => bag.next_message(),
         }
     }
 }

@@ -19,6 +19,7 @@ use super::mcap_feed::{usable_summary, Feed};
 use super::cloud::{unsupported, CloudFormat, CloudMessage};
 use super::foxglove;
 use super::packed::DecodeOptions;
+use super::tf::TfTree;
 use crate::error::{Error, Result};
 use crate::frame::{Annotations, ClassTable, Frame, GroundTruth, RecordedChannel, RecordedMessage, RecordedSchema};
 
@@ -39,6 +40,13 @@ pub struct ReadOptions {
     /// still belong together: header stamps are compared where both carry one,
     /// log times otherwise.
     pub match_tolerance_ns: u64,
+    /// The sensor's frame (`velodyne`, `lidar_top`): where it sits in each
+    /// cloud's frame is looked up in the log's `/tf_static` and `/tf`; empty =
+    /// the sensor is at the cloud's origin.
+    pub sensor_frame: String,
+    /// The sensor's position in the clouds' coordinates, given outright
+    /// (overrides `sensor_frame`).
+    pub sensor_origin: Option<[f32; 3]>,
 }
 
 impl Default for ReadOptions {
@@ -50,6 +58,8 @@ impl Default for ReadOptions {
             looping: false,
             keep_no_returns: false,
             match_tolerance_ns: DEFAULT_MATCH_TOLERANCE_NS,
+            sensor_frame: String::new(),
+            sensor_origin: None,
         }
     }
 }
@@ -77,6 +87,11 @@ enum ChannelRole {
     WeakLabels,
     /// Poses (foxglove.FrameTransform); the one whose child is the cloud's frame is the ego pose.
     Pose,
+    /// Coordinate frames (`tf2_msgs/TFMessage` on `/tf` or `/tf_static`).
+    Tf {
+        /// ROS 1 serialisation (else CDR).
+        ros1: bool,
+    },
     /// lidarflow's labelled output clouds.
     OwnCloud(CloudFormat),
     /// lidarflow's output boxes (foxglove.SceneUpdate).
@@ -118,7 +133,7 @@ impl ChannelRole {
     /// Messages of this role belong to one cloud each (a pose stream does not):
     /// one that matches no cloud is counted as unmatched.
     fn is_per_frame(self) -> bool {
-        !matches!(self, Self::Pose | Self::Process(_) | Self::Other)
+        !matches!(self, Self::Pose | Self::Tf { .. } | Self::Process(_) | Self::Other)
     }
 }
 
@@ -166,6 +181,11 @@ fn classify(channel: &Channel<'_>, requested: &[String]) -> Result<ChannelRole> 
     if schema == foxglove::FRAME_TRANSFORM && channel.message_encoding == "protobuf" {
         return Ok(ChannelRole::Pose);
     }
+    match (schema, channel.message_encoding.as_str()) {
+        (super::tf::TF_MESSAGE, "cdr") => return Ok(ChannelRole::Tf { ros1: false }),
+        (super::tf::TF_MESSAGE_ROS1, "ros1") => return Ok(ChannelRole::Tf { ros1: true }),
+        _ => {}
+    }
     let ignore = role == Some("truth-ignore") || channel.topic.ends_with("/truth/ignore");
     Ok(match (format, schema) {
         (None, foxglove::SCENE_UPDATE) if channel.message_encoding == "protobuf" && ignore => ChannelRole::TruthIgnore,
@@ -204,13 +224,20 @@ pub struct McapReader {
     orphans: Vec<RecordedMessage>,
     /// Truth and annotation messages that matched no cloud, by topic.
     unmatched: BTreeMap<String, u64>,
+    /// The log's coordinate frames so far.
+    frames: TfTree,
 }
 
 impl McapReader {
     /// Open a file; errors name the file.
     pub fn open(path: &Path, options: ReadOptions) -> Result<Self> {
-        let mut file = File::open(path).map_err(|e| Error::file(path, e))?;
-        let summary = usable_summary(&mut file, path)?;
+        // A rosbag2 bag has no MCAP summary: its channels are classified as its messages come.
+        let summary = if super::rosbag2::is_bag(path) {
+            None
+        } else {
+            let mut file = File::open(path).map_err(|e| Error::file(path, e))?;
+            usable_summary(&mut file, path)?
+        };
         let mut roles = HashMap::new();
         let mut total = None;
         if let Some(summary) = summary.as_ref().filter(|s| !s.chunk_indexes.is_empty()) {
@@ -265,6 +292,7 @@ impl McapReader {
             recorded_channels: HashMap::new(),
             orphans: Vec::new(),
             unmatched: BTreeMap::new(),
+            frames: TfTree::default(),
         })
     }
 
@@ -420,7 +448,8 @@ impl McapReader {
                     frame.annotations.boxes = boxes;
                 }
             }
-            ChannelRole::Process(_) | ChannelRole::Other => {}
+            // Frames went into the tree as they were read.
+            ChannelRole::Process(_) | ChannelRole::Other | ChannelRole::Tf { .. } => {}
         }
         Ok(())
     }
@@ -566,6 +595,7 @@ impl McapReader {
                 }
             };
             let role = self.role(&m.channel)?;
+            self.learn_frames(role, &m)?;
             match (role, current.as_mut()) {
                 (ChannelRole::Process(_), Some(_)) => {
                     self.lookahead = Some(m);
@@ -584,10 +614,56 @@ impl McapReader {
                 (_, _) => self.carry.push(m),
             }
         }
-        if current.is_some() {
+        if let Some(frame) = current.as_mut() {
+            self.place_sensor(frame)?;
             self.seq += 1;
         }
         Ok(current)
+    }
+
+    /// Add a transform message's frames to the tree.
+    fn learn_frames(&mut self, role: ChannelRole, m: &Message<'_>) -> Result<()> {
+        let is_static = m.channel.topic.ends_with("tf_static");
+        let transforms = match role {
+            ChannelRole::Tf { ros1 } => {
+                super::tf::parse_tf_message(&m.data, ros1).map_err(|e| self.message_error(m, e))?
+            }
+            ChannelRole::Pose => {
+                let tf = <foxglove::FrameTransform as prost::Message>::decode(&m.data[..]).map_err(|e| {
+                    self.message_error(m, Error::Decode(format!("invalid foxglove.FrameTransform: {e}")))
+                })?;
+                vec![super::tf::from_frame_transform(&tf).map_err(|e| self.message_error(m, e))?]
+            }
+            _ => return Ok(()),
+        };
+        for t in transforms {
+            self.frames.insert(t, is_static);
+        }
+        Ok(())
+    }
+
+    /// Where the frame's sensor is, from the options or the log's frames.
+    fn place_sensor(&self, frame: &mut Frame) -> Result<()> {
+        if let Some(origin) = self.options.sensor_origin {
+            frame.sensor_origin = origin;
+            return Ok(());
+        }
+        let sensor = &self.options.sensor_frame;
+        if sensor.is_empty() || *sensor == frame.frame_id {
+            return Ok(());
+        }
+        let pose = self.frames.lookup(&frame.frame_id, sensor, frame.stamp_ns).ok_or_else(|| {
+            Error::Decode(format!(
+                "{}: topic '{}', log time {}: no transform from sensor frame '{sensor}' to the cloud's frame '{}' in /tf_static, /tf or foxglove.FrameTransform so far",
+                self.path.display(),
+                frame.topic,
+                frame.log_time_ns,
+                frame.frame_id
+            ))
+        })?;
+        let t = pose.translation.vector;
+        frame.sensor_origin = [t.x as f32, t.y as f32, t.z as f32];
+        Ok(())
     }
 
     /// How many times the log was started again (`looping`), 0 on the first pass.

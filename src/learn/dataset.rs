@@ -75,7 +75,7 @@ impl TrainingFrame {
         crate::cluster::annotate(&mut frame, front.expand).map_err(|e| Error::msg(format!("{origin}: {e}")))?;
         let merge = MergeInputs::of_frame(&frame, &front.merge).map_err(|e| Error::msg(format!("{origin}: {e}")))?;
         let segmentation = merge.grow(&front.merge, None);
-        let image = front.view.project(&frame.points);
+        let image = front.view.project(&frame.points, frame.sensor_origin);
         let a = frame.annotations;
         let normals = a.normals.unwrap_or_default();
         let curvature = a.curvature.unwrap_or_default();

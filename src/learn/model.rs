@@ -189,9 +189,15 @@ impl SegmentModel {
         (class, score)
     }
 
-    /// Classes and scores for every point of `points`.
-    pub fn predict(&self, points: &PointCloud, normals: Option<&[[f32; 3]]>, curvature: Option<&[f32]>) -> Prediction {
-        let image = self.card.view.project(points);
+    /// Classes and scores for every point of `points`, seen from a sensor at `origin`.
+    pub fn predict(
+        &self,
+        points: &PointCloud,
+        origin: [f32; 3],
+        normals: Option<&[[f32; 3]]>,
+        curvature: Option<&[f32]>,
+    ) -> Prediction {
+        let image = self.card.view.project(points, origin);
         let features = image.features(points, normals, curvature);
         let (class, score) = self.classify_pixels(&image, features);
         let (semantic, score) = image.labels_to_points(&class, &score, self.card.vote);

@@ -46,7 +46,9 @@ impl RangeView {
     /// simulator and Velodyne drivers number them after sorting by elevation),
     /// else its elevation binned over the field of view; the column is its
     /// azimuth, forward in the middle. Each pixel keeps its nearest point.
-    pub fn project(&self, points: &PointCloud) -> RangeImage {
+    /// Range and angles are measured from `origin`, the sensor's position in
+    /// the cloud's coordinates.
+    pub fn project(&self, points: &PointCloud, origin: [f32; 3]) -> RangeImage {
         let n = points.len();
         let (rows, cols) = (self.rows, self.cols);
         let rings = points
@@ -59,7 +61,7 @@ impl RangeView {
         let mut winner = vec![NONE; rows * cols];
         let mut range = vec![f32::INFINITY; rows * cols];
         for i in 0..n {
-            let [x, y, z] = points.position(i);
+            let [x, y, z] = sensor_relative(points.position(i), origin);
             let r = (x * x + y * y + z * z).sqrt();
             range_of_point[i] = r;
             if !r.is_finite() || r < 1e-3 {
@@ -84,6 +86,7 @@ impl RangeView {
         }
         RangeImage {
             view: *self,
+            origin,
             pixel_of_point,
             range_of_point,
             winner,
@@ -91,11 +94,18 @@ impl RangeView {
     }
 }
 
+/// A point's position relative to the sensor.
+fn sensor_relative(p: [f32; 3], origin: [f32; 3]) -> [f32; 3] {
+    [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]]
+}
+
 /// A cloud laid out by [`RangeView::project`].
 #[derive(Debug, Clone)]
 pub struct RangeImage {
     /// The layout.
     pub view: RangeView,
+    /// The sensor's position the image was taken from.
+    pub origin: [f32; 3],
     /// Pixel of each point (`row * cols + col`), [`NONE`] for points at the origin.
     pub pixel_of_point: Vec<u32>,
     /// Range of each point, metres.
@@ -121,7 +131,7 @@ impl RangeImage {
                 continue;
             }
             let i = w as usize;
-            let [x, y, z] = points.position(i);
+            let [x, y, z] = sensor_relative(points.position(i), self.origin);
             let normal = normals.map_or([0.0; 3], |n| n[i]);
             let values = [
                 self.range_of_point[i] / 50.0,
@@ -269,7 +279,7 @@ mod tests {
             &[[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [-10.0, 0.01, 0.0]],
             Some(vec![0, 2, 3]),
         );
-        let image = VIEW.project(&c);
+        let image = VIEW.project(&c, [0.0; 3]);
         // u = 0.5 (forward) → column 4; left (azimuth +90°) → u = 0.25 → column 2; behind → column 0.
         assert_eq!(image.pixel_of_point, vec![4, 2 * 8 + 2, 3 * 8]);
     }
@@ -278,7 +288,7 @@ mod tests {
     fn without_rings_the_elevation_picks_the_row() {
         // Elevation 0° lies 10/40 of the way down from +10°: row 1 of 4.
         let c = cloud(&[[10.0, 0.0, 0.0], [10.0, 0.0, -10.0]], None);
-        let image = VIEW.project(&c);
+        let image = VIEW.project(&c, [0.0; 3]);
         // −45° is below the field of view: clamped to the bottom row.
         assert_eq!(image.pixel_of_point, vec![8 + 4, 3 * 8 + 4]);
     }
@@ -290,7 +300,7 @@ mod tests {
             &[[10.0, 0.0, 0.0], [10.3, 0.0, 0.0], [20.0, 0.0, 0.0], [8.5, -8.7, 0.0]],
             Some(vec![1, 1, 1, 1]),
         );
-        let image = VIEW.project(&c);
+        let image = VIEW.project(&c, [0.0; 3]);
         assert_eq!(image.winner[8 + 4], 0);
         assert_eq!(image.occupied(), 2);
         let mut class = vec![0u16; VIEW.pixels()];
@@ -317,7 +327,7 @@ mod tests {
     #[test]
     fn features_fill_occupied_pixels_only() {
         let c = cloud(&[[10.0, 0.0, 0.0]], Some(vec![0]));
-        let image = VIEW.project(&c);
+        let image = VIEW.project(&c, [0.0; 3]);
         let f = image.features(&c, Some(&[[0.0, 0.0, 1.0]]), Some(&[0.5]));
         let plane = VIEW.pixels();
         let at = |ch: usize| f[ch * plane + 4];

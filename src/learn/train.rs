@@ -320,7 +320,7 @@ impl Trainer {
         let (view, c) = (frame.image.view, self.classes);
         let plane = view.pixels();
         let copy = augmented(frame, self.config.augment, &mut self.rng);
-        let copy_image = view.project(&copy.points);
+        let copy_image = view.project(&copy.points, copy.sensor_origin);
         let copy_features = copy_image.features(&copy.points, Some(&copy.normals), Some(&copy.curvature));
         let mut input = frame.features.clone();
         input.extend_from_slice(&copy_features);
@@ -503,6 +503,8 @@ struct Copy {
     normals: Vec<[f32; 3]>,
     curvature: Vec<f32>,
     source: Vec<u32>,
+    /// The sensor, moved with the points.
+    sensor_origin: [f32; 3],
 }
 
 /// Flip, rotate, scale and drop points of `frame` as `augment` says.
@@ -522,6 +524,10 @@ fn augmented(frame: &TrainingFrame, augment: Augment, rng: &mut Rng) -> Copy {
         normals: Vec::with_capacity(p.len()),
         curvature: Vec::with_capacity(p.len()),
         source: Vec::with_capacity(p.len()),
+        sensor_origin: {
+            let o = rotation * nalgebra::Vector3::from(frame.image.origin).component_mul(&mirror) * scale;
+            [o.x, o.y, o.z]
+        },
     };
     let mut ring = p.ring.as_ref().map(|_| Vec::with_capacity(p.len()));
     for i in 0..p.len() {
@@ -774,8 +780,9 @@ mod tests {
         model.save(dir.path()).unwrap();
         let loaded = SegmentModel::load(dir.path(), &Device::flex(), &table).unwrap();
         assert_eq!(loaded.card, model.card);
-        let a = model.predict(&frame.points, Some(&frame.normals), Some(&frame.curvature));
-        let b = loaded.predict(&frame.points, Some(&frame.normals), Some(&frame.curvature));
+        let origin = frame.image.origin;
+        let a = model.predict(&frame.points, origin, Some(&frame.normals), Some(&frame.curvature));
+        let b = loaded.predict(&frame.points, origin, Some(&frame.normals), Some(&frame.curvature));
         assert_eq!(a, b);
         // Every point is labelled with a real class.
         assert!(a.semantic.iter().all(|&c| c > 0));

@@ -18,11 +18,11 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "redo_after", kind: ParamKind::Float { min: 0.1, max: f64::INFINITY }, default: ParamDefault::Value("30.0"), doc: "seconds without progress before an awaited frame is asked for again" },
     ],
     replicable: false,
-    build: |p, _| {
+    build: |p, ctx| {
         let options = CollectorOptions {
             redo_after: Duration::from_secs_f64(p.float("redo_after")),
             max_attempts: 5,
         };
-        Ok(NodeBody::Source(Box::new(Collector::open(session_from(p)?, Keys::new(p.str("job")), options)?)))
+        Ok(NodeBody::Source(Box::new(Collector::open(session_from(p, ctx)?, Keys::new(p.str("job")), options)?)))
     },
 };

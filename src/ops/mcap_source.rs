@@ -12,9 +12,9 @@ use crate::runtime::{NodeBody, Role, Source, StopHandle};
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "mcap-source",
     role: Role::Source,
-    summary: "Reads point clouds from an MCAP file (PointCloud2 cdr/ros1, foxglove.PointCloud protobuf/json); truth topics and lidarflow's own outputs are read back into the frame.",
+    summary: "Reads point clouds from an MCAP file or a ROS 2 bag in rosbag2's SQLite storage (PointCloud2 cdr/ros1, foxglove.PointCloud protobuf/json); truth topics and lidarflow's own outputs are read back into the frame; the sensor's place in the cloud's frame from /tf_static and /tf.",
     params: &[
-        ParamSpec { name: "path", kind: ParamKind::Path, default: ParamDefault::Required, doc: "the MCAP file" },
+        ParamSpec { name: "path", kind: ParamKind::Path, default: ParamDefault::Required, doc: "the MCAP file, or a rosbag2 SQLite bag (its folder or a .db3 file)" },
         ParamSpec { name: "topic", kind: ParamKind::Str, default: ParamDefault::Value("\"\""), doc: "point-cloud topic to process; empty = every point-cloud topic except truth and lidarflow outputs" },
         ParamSpec { name: "start", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: ParamDefault::Value("0"), doc: "first log time to read, ns since the epoch (0 = from the start)" },
         ParamSpec { name: "end", kind: ParamKind::Int { min: 0, max: i64::MAX }, default: ParamDefault::Value("0"), doc: "log time to stop before, ns (0 = to the end)" },
@@ -22,6 +22,8 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "keep_no_returns", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "keep points at exactly (0, 0, 0); by default they are no-returns, written back but not processed" },
         ParamSpec { name: "match_tolerance", kind: ParamKind::Float { min: 0.0, max: 10.0 }, default: ParamDefault::Value("0.005"), doc: "seconds a truth, weak-label, box or pose message may be from its cloud (header stamps where both have one, else log times); what matches no cloud is counted and reported" },
         ParamSpec { name: "loop", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "start again at the end (passthrough messages are copied on the first pass only)" },
+        ParamSpec { name: "sensor_frame", kind: ParamKind::Str, default: ParamDefault::Value("\"\""), doc: "the sensor's TF frame (e.g. velodyne) when clouds are recorded in another (base_link): normals face it and the range view is taken from it; empty = the sensor is at the cloud's origin" },
+        ParamSpec { name: "sensor_origin", kind: ParamKind::Floats { len: 3 }, default: ParamDefault::Optional, doc: "the sensor's position in the clouds' frame, metres (instead of looking it up with sensor_frame)" },
     ],
     replicable: false,
     build: |p, _| {
@@ -33,6 +35,8 @@ pub(super) const SPEC: OpSpec = OpSpec {
             looping: p.bool("loop"),
             keep_no_returns: p.bool("keep_no_returns"),
             match_tolerance_ns: (p.float("match_tolerance") * 1e9).round() as u64,
+            sensor_frame: p.str("sensor_frame").to_string(),
+            sensor_origin: p.optional_floats("sensor_origin").map(|o| [o[0] as f32, o[1] as f32, o[2] as f32]),
         };
         let reader = McapReader::open(&p.path("path"), options)?;
         Ok(NodeBody::Source(Box::new(McapSource::new(reader, p.float("rate")))))

@@ -12,8 +12,10 @@ mod pace;
 mod spec;
 #[cfg(feature = "zenoh")]
 mod zenoh_params;
+mod zenoh_settings;
 
 pub use bench_source::{synthetic_cloud, BenchSource};
+pub use crop::CropStage;
 pub use detect::DetectStage;
 pub use expand::ExpandStage;
 pub use geometry::GeometryStage;
@@ -21,12 +23,17 @@ pub use identity::Identity;
 pub use mcap_source::McapSource;
 pub use merge::MergeStage;
 pub use null_sink::NullSink;
+pub use outlier::OutlierStage;
 pub use pace::Pace;
 #[cfg(feature = "rerun")]
-pub use rerun_sink::{RerunSink, RerunTarget};
+pub use rerun_sink::{Layer, RerunSink, RerunTarget, DEFAULT_DISPLAY_VOXEL};
 pub use segment::SegmentStage;
 pub use sim_source::SimSource;
 pub use spec::{BuildContext, BuildFn, OpSpec, ParamDefault, ParamKind, ParamSpec, Params, Value};
+pub use voxel::VoxelStage;
+#[cfg(feature = "zenoh")]
+pub use zenoh_params::SessionCache;
+pub use zenoh_settings::{ZenohSettings, ZENOH_KEYS};
 #[cfg(feature = "zenoh")]
 pub use zenoh_sink::ZenohSink;
 #[cfg(feature = "zenoh")]
@@ -64,6 +71,9 @@ operators! {
     collector,
     sim_source,
     drive_log_sink,
+    crop,
+    voxel,
+    outlier,
     geometry,
     expand,
     merge,

@@ -7,6 +7,11 @@
 //! under `world/ego/truth`. Timelines: `frame` (sequence number) and
 //! `sensor_time` (the header stamp). The SDK keeps time per thread; this
 //! sink's own thread sets it.
+//!
+//! Which of them are logged is the `layers` parameter ([`Layer`]). Rerun draws
+//! an entity from its own positions, so each point layer costs a copy of the
+//! cloud's positions (12 bytes a point): the default logs them once (the
+//! prediction), and the others only when asked for.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -21,12 +26,14 @@ use crate::runtime::{NodeBody, Role, Sink};
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "rerun-sink",
     role: Role::Sink,
-    summary: "Logs frames to Rerun: points by class, clusters, segments, instances, predicted and truth boxes, ego pose; timelines frame and sensor_time. Set exactly one of save, spawn, connect.",
+    summary: "Logs frames to Rerun: points by class, predicted and truth boxes, ego pose, and on request clusters, segments, instances and truth points (`layers`); timelines frame and sensor_time. Set exactly one of save, spawn, connect.",
     params: &[
         ParamSpec { name: "save", kind: ParamKind::Path, default: ParamDefault::Value("\"\""), doc: "write a .rrd file (open it with `rerun FILE.rrd`)" },
         ParamSpec { name: "spawn", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "start a Rerun viewer (needs `rerun` on PATH) and stream to it" },
         ParamSpec { name: "connect", kind: ParamKind::Str, default: ParamDefault::Value("\"\""), doc: "stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy" },
         ParamSpec { name: "application", kind: ParamKind::Str, default: ParamDefault::Value("\"lidarflow\""), doc: "application id of the recording" },
+        ParamSpec { name: "display_voxel", kind: ParamKind::Float { min: 0.0, max: 10.0 }, default: ParamDefault::Value("0.05"), doc: "show one point per cube of this edge, metres (the first in it, with its own labels; the MCAP keeps every point), 0 = every point" },
+        ParamSpec { name: "layers", kind: ParamKind::StrList, default: ParamDefault::Value("[\"prediction\", \"boxes\", \"truth_boxes\"]"), doc: "what to log: prediction, boxes, truth_boxes, clusters, segments, instances, truth_points (each point layer is another copy of the positions)" },
     ],
     replicable: false,
     build: |p, ctx| {
@@ -36,9 +43,66 @@ pub(super) const SPEC: OpSpec = OpSpec {
             ("", false, url) if !url.is_empty() => RerunTarget::Connect(url.to_string()),
             _ => return Err(Error::msg("set exactly one of save, spawn and connect")),
         };
-        Ok(NodeBody::Sink(Box::new(RerunSink::create(p.str("application"), target, ctx.classes.clone())?)))
+        let layers = p
+            .str_list("layers")
+            .iter()
+            .map(|name| Layer::from_name(name))
+            .collect::<Result<Vec<_>>>()?;
+        let sink = RerunSink::create(p.str("application"), target, ctx.classes.clone())?
+            .with_layers(&layers)
+            .with_display_voxel(p.float("display_voxel") as f32);
+        Ok(NodeBody::Sink(Box::new(sink)))
     },
 };
+
+/// One thing the sink can log, shown or hidden in the viewer as an entity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layer {
+    /// `world/ego/lidar/points`: the cloud by predicted class.
+    Prediction,
+    /// `world/ego/lidar/boxes`: the detected boxes with class and score.
+    Boxes,
+    /// `world/ego/truth/boxes`: the truth boxes, when the frame has truth.
+    TruthBoxes,
+    /// `world/ego/lidar/clusters`: region-expansion clusters, a colour each.
+    Clusters,
+    /// `world/ego/lidar/segments`: merged segments, a colour each.
+    Segments,
+    /// `world/ego/lidar/instances`: the points of instances, a colour each.
+    Instances,
+    /// `world/ego/truth/points`: the cloud by truth class.
+    TruthPoints,
+}
+
+impl Layer {
+    /// Every layer with its name in the `layers` parameter.
+    pub const ALL: [(&'static str, Layer); 7] = [
+        ("prediction", Layer::Prediction),
+        ("boxes", Layer::Boxes),
+        ("truth_boxes", Layer::TruthBoxes),
+        ("clusters", Layer::Clusters),
+        ("segments", Layer::Segments),
+        ("instances", Layer::Instances),
+        ("truth_points", Layer::TruthPoints),
+    ];
+
+    /// What the sink logs unless told: one copy of the positions.
+    pub const DEFAULT: [Layer; 3] = [Layer::Prediction, Layer::Boxes, Layer::TruthBoxes];
+
+    /// The layer called `name`.
+    pub fn from_name(name: &str) -> Result<Self> {
+        Self::ALL.iter().find(|(n, _)| *n == name).map(|(_, l)| *l).ok_or_else(|| {
+            let known: Vec<&str> = Self::ALL.iter().map(|(n, _)| *n).collect();
+            Error::msg(format!("unknown layer '{name}' (layers: {})", known.join(", ")))
+        })
+    }
+}
+
+/// Edge of the display voxel unless told, metres: below a 64-beam sensor's
+/// point spacing beyond a few metres (so far points all stay), it thins the
+/// dense near field, where the viewer's 3 cm splats overlap anyway. It keeps
+/// the demo's 50 frames at 54 MB instead of 75 MB.
+pub const DEFAULT_DISPLAY_VOXEL: f32 = 0.05;
 
 /// Where the recording goes.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -56,6 +120,8 @@ pub struct RerunSink {
     rec: Option<RecordingStream>,
     target: RerunTarget,
     classes: Arc<ClassTable>,
+    layers: Vec<Layer>,
+    display_voxel: f32,
     frames: u64,
 }
 
@@ -132,8 +198,27 @@ impl RerunSink {
             rec: Some(rec),
             target,
             classes,
+            layers: Layer::DEFAULT.to_vec(),
+            display_voxel: DEFAULT_DISPLAY_VOXEL,
             frames: 0,
         })
+    }
+
+    /// Log these layers instead of [`Layer::DEFAULT`].
+    pub fn with_layers(mut self, layers: &[Layer]) -> Self {
+        self.layers = layers.to_vec();
+        self
+    }
+
+    /// Show one point per cube of `size` metres (the first point in it, with
+    /// its own labels) instead of every point; 0 shows every point.
+    pub fn with_display_voxel(mut self, size: f32) -> Self {
+        self.display_voxel = size.max(0.0);
+        self
+    }
+
+    fn logs(&self, layer: Layer) -> bool {
+        self.layers.contains(&layer)
     }
 
     fn log_frame(&self, rec: &RecordingStream, frame: &Frame, classes: &ClassTable) -> Result<()> {
@@ -146,42 +231,60 @@ impl RerunSink {
                 .map_err(|e| rerun_err("world/ego", e))?;
         }
         let p = &frame.points;
-        let positions: Vec<[f32; 3]> = (0..p.len()).map(|i| p.position(i)).collect();
+        // The points the viewer gets: every one, or one per display voxel (a real point, with its own labels).
+        let shown: Vec<usize> = if self.display_voxel > 0.0 {
+            let (group, groups) = crate::filter::voxel::voxel_of(p, self.display_voxel);
+            let mut first = vec![usize::MAX; groups];
+            for (i, &g) in group.iter().enumerate() {
+                first[g as usize] = first[g as usize].min(i);
+            }
+            first
+        } else {
+            (0..p.len()).collect()
+        };
+        let positions: Vec<[f32; 3]> = shown.iter().map(|&i| p.position(i)).collect();
+        let pick = |column: &[u32]| -> Vec<u32> { shown.iter().map(|&i| column[i]).collect() };
         let a = &frame.annotations;
-        let mut points = Points3D::new(positions.iter().copied()).with_radii([0.03f32]);
-        if let Some(semantic) = &a.semantic {
-            points = points.with_class_ids(semantic.iter().copied());
+        let log_points = |path: &str, points: Points3D| rec.log(path, &points).map_err(|e| rerun_err(path, e));
+        if self.logs(Layer::Prediction) {
+            let mut points = Points3D::new(positions.iter().copied()).with_radii([0.03f32]);
+            if let Some(semantic) = &a.semantic {
+                points = points.with_class_ids(shown.iter().map(|&i| semantic[i]));
+            }
+            log_points("world/ego/lidar/points", points)?;
         }
-        rec.log("world/ego/lidar/points", &points)
-            .map_err(|e| rerun_err("points", e))?;
         // Clusters and merged segments: each id its own colour.
-        for (layer, ids) in [("clusters", &a.cluster), ("segments", &a.segment)] {
-            if let Some(ids) = ids {
+        for (layer, path, ids) in [
+            (Layer::Clusters, "world/ego/lidar/clusters", &a.cluster),
+            (Layer::Segments, "world/ego/lidar/segments", &a.segment),
+        ] {
+            if let Some(ids) = ids.as_ref().filter(|_| self.logs(layer)) {
                 let coloured = Points3D::new(positions.iter().copied())
                     .with_radii([0.03f32])
-                    .with_colors(ids.iter().map(|&c| id_colour(c)));
-                rec.log(format!("world/ego/lidar/{layer}"), &coloured)
-                    .map_err(|e| rerun_err(layer, e))?;
+                    .with_colors(pick(ids).into_iter().map(id_colour));
+                log_points(path, coloured)?;
             }
         }
-        if let Some(instance) = &a.instance {
-            let members: Vec<usize> = (0..p.len()).filter(|&i| instance[i] != 0).collect();
-            let inst = Points3D::new(members.iter().map(|&i| positions[i]))
+        if let Some(instance) = a.instance.as_ref().filter(|_| self.logs(Layer::Instances)) {
+            let members: Vec<usize> = shown.iter().copied().filter(|&i| instance[i] != 0).collect();
+            let inst = Points3D::new(members.iter().map(|&i| p.position(i)))
                 .with_radii([0.04f32])
                 .with_colors(members.iter().map(|&i| id_colour(instance[i])));
-            rec.log("world/ego/lidar/instances", &inst)
-                .map_err(|e| rerun_err("instances", e))?;
+            log_points("world/ego/lidar/instances", inst)?;
         }
-        log_boxes(rec, "world/ego/lidar/boxes", &a.boxes, classes)?;
+        if self.logs(Layer::Boxes) {
+            log_boxes(rec, "world/ego/lidar/boxes", &a.boxes, classes)?;
+        }
         if let Some(truth) = &frame.truth {
-            if let Some(semantic) = &truth.semantic {
+            if let Some(semantic) = truth.semantic.as_ref().filter(|_| self.logs(Layer::TruthPoints)) {
                 let t = Points3D::new(positions.iter().copied())
                     .with_radii([0.03f32])
-                    .with_class_ids(semantic.iter().copied());
-                rec.log("world/ego/truth/points", &t)
-                    .map_err(|e| rerun_err("truth points", e))?;
+                    .with_class_ids(shown.iter().map(|&i| semantic[i]));
+                log_points("world/ego/truth/points", t)?;
             }
-            log_boxes(rec, "world/ego/truth/boxes", &truth.boxes, classes)?;
+            if self.logs(Layer::TruthBoxes) {
+                log_boxes(rec, "world/ego/truth/boxes", &truth.boxes, classes)?;
+            }
         }
         Ok(())
     }

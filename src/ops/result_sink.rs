@@ -16,8 +16,8 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "knn", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "carry the k-NN graph (else put a `geometry` node after the edge if a later stage needs it)" },
     ],
     replicable: false,
-    build: |p, _| {
+    build: |p, ctx| {
         let encode = EncodeOptions { knn: p.bool("knn") };
-        Ok(NodeBody::Sink(Box::new(ResultPublisher::open(session_from(p)?, Keys::new(p.str("job")), encode)?)))
+        Ok(NodeBody::Sink(Box::new(ResultPublisher::open(session_from(p, ctx)?, Keys::new(p.str("job")), encode)?)))
     },
 };

@@ -62,7 +62,7 @@ impl Operator for SegmentStage {
                 "segment reads normals and curvature, as the network was trained: put a `geometry` node before it",
             ));
         };
-        let prediction = self.model.predict(&frame.points, Some(normals), Some(curvature));
+        let prediction = self.model.predict(&frame.points, frame.sensor_origin, Some(normals), Some(curvature));
         frame.annotations.semantic = Some(prediction.semantic);
         frame.annotations.semantic_score = Some(prediction.score);
         Ok(frame)

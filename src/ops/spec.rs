@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use super::zenoh_settings::ZenohSettings;
 use crate::error::Result;
 use crate::frame::ClassTable;
 use crate::runtime::{NodeBody, Role};
@@ -87,6 +88,11 @@ pub enum ParamKind {
     Choice(&'static [&'static str]),
     /// A list of strings.
     StrList,
+    /// A list of exactly `len` numbers (a box's bounds, an interval).
+    Floats {
+        /// How many.
+        len: usize,
+    },
 }
 
 impl ParamKind {
@@ -108,6 +114,7 @@ impl ParamKind {
             ParamKind::Path => "path".into(),
             ParamKind::Choice(names) => names.join(" | "),
             ParamKind::StrList => "list of strings".into(),
+            ParamKind::Floats { len } => format!("list of {len} numbers"),
         }
     }
 
@@ -143,6 +150,22 @@ impl ParamKind {
                     Ok(Value::Str(s))
                 } else {
                     Err(format!("'{s}' is not one of {}", names.join(", ")))
+                }
+            }
+            // `--set node.connect=tcp/...`: one value where a list is wanted is a list of one.
+            (ParamKind::StrList, v @ Value::Str(_)) => Ok(Value::Array(vec![v])),
+            (ParamKind::Floats { len }, Value::Array(items)) => {
+                let numbers: Option<Vec<Value>> = items
+                    .into_iter()
+                    .map(|v| match v {
+                        Value::Int(i) => Some(Value::Float(i as f64)),
+                        Value::Float(x) if x.is_finite() => Some(Value::Float(x)),
+                        _ => None,
+                    })
+                    .collect();
+                match numbers {
+                    Some(numbers) if numbers.len() == *len => Ok(Value::Array(numbers)),
+                    _ => Err(format!("expected a list of {len} finite numbers")),
                 }
             }
             (ParamKind::StrList, Value::Array(items)) => {
@@ -197,6 +220,12 @@ pub struct ParamSpec {
 pub struct BuildContext {
     /// The class table of the pipeline.
     pub classes: Arc<ClassTable>,
+    /// The pipeline's `[zenoh]` table: the session settings of every Zenoh
+    /// node that does not override them.
+    pub zenoh: ZenohSettings,
+    /// The process's open Zenoh sessions, shared by the nodes built with this context.
+    #[cfg(feature = "zenoh")]
+    pub sessions: super::zenoh_params::SessionCache,
 }
 
 /// Builds a node body from checked parameters.
@@ -307,6 +336,23 @@ impl Params {
     /// A path parameter.
     pub fn path(&self, name: &str) -> PathBuf {
         PathBuf::from(self.str(name))
+    }
+
+    /// A list-of-numbers parameter ([`ParamKind::Floats`]), `None` when not set.
+    pub fn optional_floats(&self, name: &str) -> Option<Vec<f64>> {
+        match self.values.get(name)? {
+            Value::Array(items) => Some(
+                items
+                    .iter()
+                    .map(|v| match v {
+                        Value::Float(x) => *x,
+                        Value::Int(i) => *i as f64,
+                        v => panic!("parameter '{name}' holds {}, not numbers", v.type_name()),
+                    })
+                    .collect(),
+            ),
+            v => panic!("parameter '{name}' is {}, not a list", v.type_name()),
+        }
     }
 
     /// A list-of-strings parameter.

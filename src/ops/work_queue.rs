@@ -20,12 +20,12 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "knn", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "carry the k-NN graph (else put a `geometry` node after the edge if a later stage needs it)" },
     ],
     replicable: false,
-    build: |p, _| {
+    build: |p, ctx| {
         let options = WorkQueueOptions {
             window: p.int("window") as usize,
             drain_timeout: Duration::from_secs_f64(p.float("drain_timeout")),
             encode: EncodeOptions { knn: p.bool("knn") },
         };
-        Ok(NodeBody::Sink(Box::new(WorkQueue::open(session_from(p)?, Keys::new(p.str("job")), options)?)))
+        Ok(NodeBody::Sink(Box::new(WorkQueue::open(session_from(p, ctx)?, Keys::new(p.str("job")), options)?)))
     },
 };

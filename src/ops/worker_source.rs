@@ -12,5 +12,5 @@ pub(super) const SPEC: OpSpec = OpSpec {
     summary: "The receiving end of a work edge: asks the job's work queue for a frame whenever the pipeline is ready for one, and holds a liveliness token so the collector notices if this worker dies.",
     params: with_session_params![JOB_PARAM],
     replicable: false,
-    build: |p, _| Ok(NodeBody::Source(Box::new(WorkSource::open(session_from(p)?, Keys::new(p.str("job")))?))),
+    build: |p, ctx| Ok(NodeBody::Source(Box::new(WorkSource::open(session_from(p, ctx)?, Keys::new(p.str("job")))?))),
 };

@@ -1,47 +1,23 @@
-//! The Zenoh settings every Zenoh operator takes (session mode, endpoints,
-//! scouting) and the job key of the operators that make an edge between processes.
+//! The Zenoh session of a node (the process's, shared by every node with the
+//! same settings) and the job key of the operators that make an edge between processes.
 
-use super::{ParamDefault, ParamKind, ParamSpec, Params};
+use std::sync::{Arc, Mutex};
+
+use super::zenoh_settings::ZenohSettings;
+use super::{BuildContext, ParamDefault, ParamKind, ParamSpec, Params};
 use crate::error::Result;
 use crate::io::zenoh_session::open_session;
 
-/// The session parameters, in the order `lidarflow ops` lists them.
-pub(super) const SESSION_PARAMS: [ParamSpec; 4] = [
-    ParamSpec {
-        name: "mode",
-        kind: ParamKind::Choice(&["peer", "client"]),
-        default: ParamDefault::Value("\"peer\""),
-        doc: "Zenoh session mode",
-    },
-    ParamSpec {
-        name: "connect",
-        kind: ParamKind::StrList,
-        default: ParamDefault::Value("[]"),
-        doc: "endpoints to connect to, e.g. [\"tcp/127.0.0.1:7447\"]",
-    },
-    ParamSpec {
-        name: "listen",
-        kind: ParamKind::StrList,
-        default: ParamDefault::Value("[]"),
-        doc: "endpoints to listen on, e.g. [\"tcp/127.0.0.1:7448\"]",
-    },
-    ParamSpec {
-        name: "scouting",
-        kind: ParamKind::Bool,
-        default: ParamDefault::Value("false"),
-        doc: "multicast scouting (off: connect explicitly)",
-    },
-];
-
-/// An operator's own parameters followed by the session parameters, as a `&[ParamSpec]`.
+/// An operator's own parameters followed by the session keys that override
+/// the pipeline's `[zenoh]` table, as a `&[ParamSpec]`.
 macro_rules! with_session_params {
     ($($param:expr),* $(,)?) => {
         &[
             $($param,)*
-            $crate::ops::zenoh_params::SESSION_PARAMS[0],
-            $crate::ops::zenoh_params::SESSION_PARAMS[1],
-            $crate::ops::zenoh_params::SESSION_PARAMS[2],
-            $crate::ops::zenoh_params::SESSION_PARAMS[3],
+            $crate::ops::zenoh_settings::NODE_SESSION_PARAMS[0],
+            $crate::ops::zenoh_settings::NODE_SESSION_PARAMS[1],
+            $crate::ops::zenoh_settings::NODE_SESSION_PARAMS[2],
+            $crate::ops::zenoh_settings::NODE_SESSION_PARAMS[3],
         ]
     };
 }
@@ -55,12 +31,42 @@ pub(super) const JOB_PARAM: ParamSpec = ParamSpec {
     doc: "root key of the job's keys (the same in every process of the job)",
 };
 
-/// A Zenoh session from the operator's session parameters.
-pub(super) fn session_from(p: &Params) -> Result<zenoh::Session> {
-    open_session(
-        p.str("mode"),
-        &p.str_list("connect"),
-        &p.str_list("listen"),
-        p.bool("scouting"),
-    )
+/// The node's Zenoh session: the pipeline's `[zenoh]` table overridden by the
+/// node's own keys, shared with every node of the process that ends up with
+/// the same settings.
+pub(super) fn session_from(p: &Params, ctx: &BuildContext) -> Result<zenoh::Session> {
+    ctx.sessions.get(&ctx.zenoh.overridden_by(p))
+}
+
+/// The Zenoh sessions of one process, one per distinct [`ZenohSettings`],
+/// opened when a node first asks for them.
+#[derive(Clone, Default)]
+pub struct SessionCache(Arc<Mutex<Vec<(ZenohSettings, zenoh::Session)>>>);
+
+impl SessionCache {
+    fn get(&self, settings: &ZenohSettings) -> Result<zenoh::Session> {
+        let mut open = self.0.lock().expect("a session opener panicked");
+        if let Some((_, session)) = open.iter().find(|(s, _)| s == settings) {
+            return Ok(session.clone());
+        }
+        let session = open_session(&settings.mode, &settings.connect, &settings.listen, settings.scouting)?;
+        open.push((settings.clone(), session.clone()));
+        Ok(session)
+    }
+
+    /// How many sessions this process has opened.
+    pub fn len(&self) -> usize {
+        self.0.lock().expect("a session opener panicked").len()
+    }
+
+    /// Whether none is open yet.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl std::fmt::Debug for SessionCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SessionCache({} open)", self.len())
+    }
 }

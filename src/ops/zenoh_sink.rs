@@ -24,7 +24,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "congestion", kind: ParamKind::Choice(&["block", "drop"]), default: ParamDefault::Value("\"block\""), doc: "block: reliable delivery of large clouds (drop loses them silently under load)" },
     ],
     replicable: false,
-    build: |p, ctx| Ok(NodeBody::Sink(Box::new(ZenohSink::open(p, ctx.classes.clone())?))),
+    build: |p, ctx| Ok(NodeBody::Sink(Box::new(ZenohSink::open(p, session_from(p, ctx)?, ctx.classes.clone())?))),
 };
 
 /// Publishes labels and boxes.
@@ -37,15 +37,15 @@ pub struct ZenohSink {
 }
 
 impl ZenohSink {
-    /// Open the session as the parameters say.
-    pub fn open(p: &Params, classes: Arc<ClassTable>) -> Result<Self> {
+    /// Publish on `session` as the parameters say.
+    pub fn open(p: &Params, session: zenoh::Session, classes: Arc<ClassTable>) -> Result<Self> {
         let congestion = if p.str("congestion") == "drop" {
             CongestionControl::Drop
         } else {
             CongestionControl::Block
         };
         Ok(Self {
-            session: session_from(p)?,
+            session,
             prefix: p.str("prefix").to_string(),
             encoding: p.str("encoding").to_string(),
             congestion,

@@ -31,7 +31,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "buffer", kind: ParamKind::Int { min: 1, max: 1024 }, default: ParamDefault::Value("4"), doc: "samples held before the oldest is dropped" },
     ],
     replicable: false,
-    build: |p, _| Ok(NodeBody::Source(Box::new(ZenohSource::open(p)?))),
+    build: |p, ctx| Ok(NodeBody::Source(Box::new(ZenohSource::open(p, session_from(p, ctx)?)?))),
 };
 
 struct Received {
@@ -53,9 +53,8 @@ pub struct ZenohSource {
 }
 
 impl ZenohSource {
-    /// Subscribe as the parameters say.
-    pub fn open(p: &Params) -> Result<Self> {
-        let session = session_from(p)?;
+    /// Subscribe on `session` as the parameters say.
+    pub fn open(p: &Params, session: zenoh::Session) -> Result<Self> {
         let (tx, rx): (Sender<Received>, Receiver<Received>) = crossbeam_channel::bounded(p.int("buffer") as usize);
         let evict = rx.clone();
         let dropped = Arc::new(AtomicU64::new(0));

@@ -6,6 +6,9 @@
 //! name = "demo"
 //! queue = 4              # defaults for every node
 //!
+//! [zenoh]                # the process's Zenoh session (optional)
+//! connect = ["tcp/127.0.0.1:7447"]
+//!
 //! [[node]]
 //! id = "source"
 //! op = "bench-source"
@@ -80,6 +83,8 @@ impl Section {
 pub struct PipelineFile {
     pub(super) origin: String,
     pub(super) pipeline: Section,
+    /// The `[zenoh]` table: the process's session settings.
+    pub(super) zenoh: Section,
     pub(super) nodes: Vec<Section>,
 }
 
@@ -142,6 +147,7 @@ impl PipelineFile {
             line: 1,
             entries: Vec::new(),
         };
+        let mut zenoh = pipeline.clone();
         let mut nodes = Vec::new();
         let section =
             |table: &DeTable<'_>, what: &str, fallback_line: usize| -> std::result::Result<Section, ConfigError> {
@@ -170,6 +176,7 @@ impl PipelineFile {
             let line = line_of(text, key.span().start);
             match (key.get_ref().as_ref(), value.get_ref()) {
                 ("pipeline", DeValue::Table(t)) => pipeline = section(t, "pipeline", line)?,
+                ("zenoh", DeValue::Table(t)) => zenoh = section(t, "zenoh", line)?,
                 ("node", DeValue::Array(items)) => {
                     for item in items.iter() {
                         let DeValue::Table(t) = item.get_ref() else {
@@ -186,18 +193,18 @@ impl PipelineFile {
                         nodes.push(s);
                     }
                 }
-                ("pipeline" | "node", _) => {
+                ("pipeline" | "zenoh" | "node", _) => {
                     return Err(err(
                         Some(line),
                         Some(key.get_ref().to_string()),
-                        "expected [pipeline] as a table and nodes as [[node]] tables".into(),
+                        "expected [pipeline] and [zenoh] as tables and nodes as [[node]] tables".into(),
                     ))
                 }
                 (other, _) => {
                     return Err(err(
                         Some(line),
                         Some(other.into()),
-                        "unknown top-level key (expected [pipeline] and [[node]])".into(),
+                        "unknown top-level key (expected [pipeline], [zenoh] and [[node]])".into(),
                     ))
                 }
             }
@@ -205,12 +212,13 @@ impl PipelineFile {
         Ok(Self {
             origin: origin.into(),
             pipeline,
+            zenoh,
             nodes,
         })
     }
 
-    /// Apply one `--set node.key=value` override (`pipeline.key=value` sets the
-    /// `[pipeline]` table). The value is typed by the parameter it sets.
+    /// Apply one `--set node.key=value` override (`pipeline.key=value` and
+    /// `zenoh.key=value` set those tables). The value is typed by the parameter it sets.
     pub fn set(&mut self, arg: &str) -> std::result::Result<(), ConfigError> {
         let err = |message: String| ConfigError {
             origin: format!("--set {arg}"),
@@ -239,6 +247,10 @@ impl PipelineFile {
         }
         if node == "pipeline" {
             self.pipeline.set(key, at, raw);
+            return Ok(());
+        }
+        if node == "zenoh" {
+            self.zenoh.set(key, at, raw);
             return Ok(());
         }
         let ids: Vec<String> = self.node_ids();

@@ -17,7 +17,7 @@ pub use schema::pipeline_schema;
 use std::path::Path;
 
 use crate::error::Result;
-use crate::ops::registry;
+use crate::ops::{registry, ZENOH_KEYS};
 use crate::runtime::Pipeline;
 
 /// Load a pipeline file, apply `--set` overrides and build it.
@@ -34,6 +34,16 @@ pub fn describe_ops() -> String {
     let mut out = String::from("Common node keys:\n");
     for (k, kind, doc) in NODE_KEYS {
         out += &format!("  {k:<12} {:<24} {doc}\n", kind.describe());
+    }
+    out += "\n[zenoh] table (the process's one Zenoh session; a Zenoh node's own mode, connect,\nlisten or scouting override it for that node, which then opens a session of its own):\n";
+    for p in &ZENOH_KEYS {
+        out += &format!(
+            "  {:<12} {:<24} {:<20} {}\n",
+            p.name,
+            p.kind.describe(),
+            p.default.describe(),
+            p.doc
+        );
     }
     for spec in registry() {
         out += &format!(

@@ -10,7 +10,8 @@ use super::file::{convert, At, PipelineFile, Section};
 use super::keys::{NODE_KEYS, PIPELINE_KEYS};
 use crate::error::{ConfigError, Error, Result};
 use crate::ops::{
-    deprecated_alias, find_op, registry, BuildContext, OpSpec, ParamDefault, ParamKind, Params, Value, DEPRECATED,
+    deprecated_alias, find_op, registry, BuildContext, OpSpec, ParamDefault, ParamKind, ParamSpec, Params, Value,
+    ZenohSettings, DEPRECATED, ZENOH_KEYS,
 };
 use crate::runtime::{check_graph, GraphNode, NodeConfig, OnError, Pipeline, Policy};
 
@@ -18,14 +19,41 @@ impl PipelineFile {
     /// Check everything against the registry and build the runnable pipeline.
     pub fn build(&self, ctx: &BuildContext) -> Result<Pipeline> {
         let resolved = self.resolve()?;
+        let ctx = BuildContext {
+            zenoh: resolved.zenoh.clone(),
+            ..ctx.clone()
+        };
         let mut pipeline = Pipeline::new(resolved.name.clone());
         for node in resolved.nodes {
-            let body = (node.spec.build)(&node.params, ctx)
+            let body = (node.spec.build)(&node.params, &ctx)
                 .map_err(|e| Error::msg(format!("{}: node '{}' ({}): {e}", self.origin, node.id, node.spec.name)))?;
             let inputs: Vec<&str> = node.inputs.iter().map(String::as_str).collect();
             *pipeline.add(&node.id, node.spec.name, &inputs, body) = node.config;
         }
         Ok(pipeline)
+    }
+
+    /// Zenoh nodes that set their own session keys beside nodes that use the
+    /// `[zenoh]` table hold separate sessions: what the latter publish does not
+    /// go out over the former's links (the README's live command once fell into this).
+    fn warn_of_split_sessions(&self, resolved: &ResolvedPipeline) {
+        let session_keys = ZENOH_KEYS.map(|k| k.name);
+        let (own, table): (Vec<&ResolvedNode>, Vec<&ResolvedNode>) = resolved
+            .nodes
+            .iter()
+            .filter(|n| n.spec.param("connect").is_some())
+            .partition(|n| session_keys.iter().any(|k| n.params.has(k)));
+        if !own.is_empty() && !table.is_empty() {
+            let ids = |nodes: &[&ResolvedNode]| nodes.iter().map(|n| n.id.as_str()).collect::<Vec<_>>().join(", ");
+            tracing::warn!(
+                "{}: node(s) {} set their own Zenoh session keys while {} use the [zenoh] table, so they open separate sessions and what {} send does not go out over the links of {}; set the [zenoh] table instead (--set zenoh.connect=...)",
+                self.origin,
+                ids(&own),
+                ids(&table),
+                ids(&table),
+                ids(&own)
+            );
+        }
     }
 
     /// A node of an operator that had the `edge` switch (before 0.2): the
@@ -112,7 +140,10 @@ impl PipelineFile {
             }
             None => self.error(&At::Line(1), None, issue.message),
         })?;
-        Ok(ResolvedPipeline { name, nodes })
+        let zenoh = self.resolve_zenoh()?;
+        let resolved = ResolvedPipeline { name, zenoh, nodes };
+        self.warn_of_split_sessions(&resolved);
+        Ok(resolved)
     }
 
     fn resolve_node(&self, section: &Section, defaults: NodeConfig) -> std::result::Result<ResolvedNode, ConfigError> {
@@ -202,7 +233,27 @@ impl PipelineFile {
                 ));
             }
         }
-        for param in spec.params {
+        self.fill_defaults(spec.params, &mut values, &here, &prefix)?;
+        Ok(ResolvedNode {
+            params: Params::new(id.clone(), values),
+            id,
+            spec,
+            inputs,
+            config,
+        })
+    }
+}
+
+impl PipelineFile {
+    /// Every parameter of `specs` the node left out, at its default; a missing required one is an error.
+    fn fill_defaults(
+        &self,
+        specs: &[ParamSpec],
+        values: &mut BTreeMap<String, Value>,
+        here: &At,
+        prefix: &str,
+    ) -> std::result::Result<(), ConfigError> {
+        for param in specs {
             if values.contains_key(param.name) {
                 continue;
             }
@@ -211,7 +262,7 @@ impl PipelineFile {
                 ParamDefault::Optional => continue,
                 ParamDefault::Required => {
                     return Err(self.error(
-                        &here,
+                        here,
                         Some(format!("{prefix}.{}", param.name)),
                         format!(
                             "missing required parameter '{}' ({}): {}",
@@ -229,13 +280,26 @@ impl PipelineFile {
                 param.kind.check(v).expect("registry defaults are valid"),
             );
         }
-        Ok(ResolvedNode {
-            params: Params::new(id.clone(), values),
-            id,
-            spec,
-            inputs,
-            config,
-        })
+        Ok(())
+    }
+
+    /// The `[zenoh]` table checked against [`ZENOH_KEYS`], defaults filled in.
+    fn resolve_zenoh(&self) -> std::result::Result<ZenohSettings, ConfigError> {
+        let mut values = BTreeMap::new();
+        for entry in &self.zenoh.entries {
+            let key = format!("zenoh.{}", entry.key);
+            let Some(param) = ZENOH_KEYS.iter().find(|p| p.name == entry.key) else {
+                let known: Vec<&str> = ZENOH_KEYS.iter().map(|p| p.name).collect();
+                return Err(self.error(
+                    &entry.at,
+                    Some(key),
+                    format!("unknown key (expected one of {})", known.join(", ")),
+                ));
+            };
+            values.insert(entry.key.clone(), self.typed(entry, param.kind, &key)?);
+        }
+        self.fill_defaults(&ZENOH_KEYS, &mut values, &At::Line(self.zenoh.line), "zenoh")?;
+        Ok(ZenohSettings::from_table(&Params::new("zenoh", values)))
     }
 }
 
@@ -253,6 +317,8 @@ fn apply_common(config: &mut NodeConfig, key: &str, value: &Value) {
 pub struct ResolvedPipeline {
     /// Pipeline name.
     pub name: String,
+    /// The `[zenoh]` table (defaults where the file has none).
+    pub zenoh: ZenohSettings,
     /// Nodes in file order.
     pub nodes: Vec<ResolvedNode>,
 }

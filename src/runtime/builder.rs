@@ -44,6 +44,10 @@ pub struct RunOptions {
     pub stop: StopHandle,
     /// Show a progress bar on stderr when the sources know their length.
     pub progress: bool,
+    /// Print a status line on stderr this often (frames in and out per node,
+    /// drops, median time); `None`: only the report at the end. Replaces the
+    /// progress bar when set.
+    pub status: Option<std::time::Duration>,
 }
 
 /// A graph of nodes, built from code or from a pipeline file.
@@ -64,6 +68,14 @@ impl Pipeline {
     /// The pipeline's name.
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// Whether a source runs until stopped, not knowing its length (a live
+    /// feed): such a run shows the status line by default.
+    pub fn is_live(&self) -> bool {
+        self.nodes
+            .iter()
+            .any(|n| matches!(&n.body, NodeBody::Source(s) if s.len_hint().is_none()))
     }
 
     /// Add a node of any kind; `op` names its operator in metrics.

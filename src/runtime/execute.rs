@@ -14,6 +14,7 @@ use super::metrics::{Latency, NodeReport, RunReport, ThreadStats};
 use super::operator::Sink;
 use super::receipts::SinkProgress;
 use super::reorder::Reorder;
+use super::status::{report_until, LiveCounts, Watched};
 use super::threads::{run_replica, run_sink, run_source, Intake, NodeContext, ReplicaShared};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
@@ -42,7 +43,15 @@ pub(super) fn execute(mut nodes: Vec<Node>, order: &[usize], options: &RunOption
     }
 
     let first_sink = order.iter().copied().find(|&i| nodes[i].body.role() == Role::Sink);
-    let progress = progress_bar(&nodes, options);
+    let progress = if options.status.is_some() {
+        None
+    } else {
+        progress_bar(&nodes, options)
+    };
+    let live: Vec<Arc<LiveCounts>> = nodes
+        .iter()
+        .map(|_| Arc::new(LiveCounts::new(options.status.is_some())))
+        .collect();
     let first_error = Arc::new(Mutex::new(None));
     let mut spawned = Vec::new();
     let mut bodies: Vec<Option<NodeBody>> = nodes.iter_mut().map(|_| None).collect();
@@ -69,6 +78,7 @@ pub(super) fn execute(mut nodes: Vec<Node>, order: &[usize], options: &RunOption
             on_error: nodes[i].config.on_error,
             stop: options.stop.clone(),
             first_error: first_error.clone(),
+            live: live[i].clone(),
         };
         let out = outputs[i].take().unwrap();
         let tick = if Some(i) == first_sink || (first_sink.is_none() && nodes[i].body.role() == Role::Source) {
@@ -114,6 +124,27 @@ pub(super) fn execute(mut nodes: Vec<Node>, order: &[usize], options: &RunOption
         }
     }
     drop(inputs);
+    let (status_done, status_thread) = match options.status {
+        Some(every) => {
+            let watched = nodes
+                .iter()
+                .zip(&live)
+                .zip(&edge_stats)
+                .map(|((n, live), edge)| Watched {
+                    id: n.id.clone(),
+                    live: live.clone(),
+                    edge: edge.clone(),
+                })
+                .collect();
+            let (done, until) = crossbeam_channel::bounded::<()>(0);
+            let thread = std::thread::Builder::new()
+                .name("lf-status".into())
+                .spawn(move || report_until(until, every, start, watched))
+                .map_err(|e| Error::msg(format!("cannot start the status thread: {e}")))?;
+            (Some(done), Some(thread))
+        }
+        None => (None, None),
+    };
 
     let mut merged: Vec<ThreadStats> = nodes.iter().map(|_| ThreadStats::default()).collect();
     let mut written = Vec::new();
@@ -124,6 +155,10 @@ pub(super) fn execute(mut nodes: Vec<Node>, order: &[usize], options: &RunOption
     }
     if let Some(bar) = progress {
         bar.finish_and_clear();
+    }
+    drop(status_done);
+    if let Some(thread) = status_thread {
+        thread.join().expect("the status thread does not panic");
     }
 
     let reports = nodes

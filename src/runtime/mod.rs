@@ -21,6 +21,7 @@ mod metrics;
 mod operator;
 mod receipts;
 mod reorder;
+mod status;
 mod threads;
 
 pub use builder::{NodeBody, Pipeline, RunOptions};
@@ -29,5 +30,6 @@ pub use edge::Policy;
 pub use graph::Role;
 pub use metrics::{Latency, NodeReport, RunReport};
 pub use operator::{Operator, OperatorFactory, Sink, Source, SourceLosses, StopHandle, WriteReceipts};
+pub use status::{status_line, NodeStatus};
 
 pub(crate) use graph::{check_graph, GraphNode};

@@ -15,6 +15,7 @@ use super::metrics::ThreadStats;
 use super::operator::{Operator, Sink, Source, StopHandle};
 use super::receipts::SinkProgress;
 use super::reorder::Reorder;
+use super::status::{Counts, LiveCounts};
 use crate::error::{Error, Result, SeqLabel};
 use crate::frame::Frame;
 
@@ -26,6 +27,8 @@ pub(super) struct NodeContext {
     pub(super) on_error: OnError,
     pub(super) stop: StopHandle,
     pub(super) first_error: Arc<Mutex<Option<Error>>>,
+    /// The node's counters for the status line.
+    pub(super) live: Arc<LiveCounts>,
 }
 
 impl NodeContext {
@@ -70,12 +73,21 @@ pub(super) fn run_source(
     tick: Option<ProgressBar>,
 ) -> ThreadStats {
     let mut stats = ThreadStats::default();
+    let mut published = Counts::default();
     while !ctx.stop.is_stopped() {
         let began = Instant::now();
         match guarded(|| source.next(&ctx.stop)) {
             Ok(Some(frame)) => {
-                stats.record(began.elapsed());
+                let took = began.elapsed();
+                stats.record(took);
                 stats.frames_out += 1;
+                let losses = source.losses();
+                let now = Counts {
+                    failed: stats.failed + losses.malformed,
+                    dropped: stats.dropped + losses.dropped,
+                    ..Counts::of(&stats)
+                };
+                ctx.live.publish(now, &mut published, Some(took));
                 out.send(Arc::new(frame));
                 if let Some(bar) = &tick {
                     bar.inc(1);
@@ -124,6 +136,7 @@ pub(super) fn run_replica(
         }
     };
     let mut ready = Vec::with_capacity(4);
+    let mut published = Counts::default();
     loop {
         let (ticket, frame) = {
             let mut intake = shared.intake.lock().unwrap();
@@ -139,19 +152,21 @@ pub(super) fn run_replica(
             let began = Instant::now();
             let result = guarded(|| op.process(frame));
             stats.record(began.elapsed());
-            (seq, result)
+            (seq, result, began.elapsed())
         });
+        let took = result.as_ref().map(|r| r.2);
         let done = match result {
-            Some((_, Ok(frame))) => {
+            Some((_, Ok(frame), _)) => {
                 stats.frames_out += 1;
                 Some(Arc::new(frame))
             }
-            Some((seq, Err(e))) => {
+            Some((seq, Err(e), _)) => {
                 ctx.fail(SeqLabel::Frame(seq), e, &mut stats);
                 None
             }
             None => None,
         };
+        ctx.live.publish(Counts::of(&stats), &mut published, took);
         let mut ordered = shared.ordered.lock().unwrap();
         let (reorder, outputs) = &mut *ordered;
         reorder.complete(ticket, done, &mut ready);
@@ -176,6 +191,7 @@ pub(super) fn run_sink(
 ) -> (ThreadStats, Vec<std::path::PathBuf>) {
     let mut stats = ThreadStats::default();
     let mut writing = true;
+    let mut published = Counts::default();
     // Keep receiving after a write failure so upstream never blocks on a dead sink.
     for frame in rx {
         stats.frames_in += 1;
@@ -189,7 +205,8 @@ pub(super) fn run_sink(
                 }
                 Ok(())
             });
-            stats.record(began.elapsed());
+            let took = began.elapsed();
+            stats.record(took);
             match result {
                 Ok(()) => {
                     stats.frames_out += 1;
@@ -199,6 +216,7 @@ pub(super) fn run_sink(
                 }
                 Err(e) => writing = ctx.fail(SeqLabel::Frame(seq), e, &mut stats),
             }
+            ctx.live.publish(Counts::of(&stats), &mut published, Some(took));
         }
         if let Some(bar) = &tick {
             bar.inc(1);

@@ -88,3 +88,18 @@ pub fn python_imports(modules: &str, what: &str) -> bool {
     }
     ok
 }
+
+/// Build `file` and run it to its end; any error fails the test.
+pub fn run_to_end(file: &lidarflow::pipeline::PipelineFile) -> lidarflow::RunReport {
+    file.build(&lidarflow::pipeline::BuildContext::default())
+        .unwrap()
+        .run(&Default::default())
+        .unwrap()
+        .into_result()
+        .unwrap()
+}
+
+/// [`run_to_end`] of pipeline text; `origin` names it in errors.
+pub fn run_text(text: &str, origin: &str) -> lidarflow::RunReport {
+    run_to_end(&lidarflow::pipeline::PipelineFile::parse(text, origin).unwrap())
+}

@@ -6,9 +6,10 @@
 `rerun rrd verify` must pass; the recording (read through the SDK's dataframe
 API, on a server bound to 127.0.0.1) must hold, for every expected frame, the
 timelines `frame` and `sensor_time`, the lidar points with exactly the expected
-count and class-id histogram, the segments layer (a colour per segment), the
-truth points and the truth box count; and
-`/world` must carry the class table as an AnnotationContext.
+count and class-id histogram and the truth box count; the segments layer (a
+colour per segment) and the truth points when EXPECTED's `layers` name them,
+and no such entity when they do not; and `/world` must carry the class table as
+an AnnotationContext.
 Prints one JSON line; exits 1 with a message on any mismatch.
 """
 import collections
@@ -22,6 +23,11 @@ import rerun as rr
 def fail(message):
     print(f"check_rrd: {message}", file=sys.stderr)
     sys.exit(1)
+
+
+def has(ds, entity, component):
+    table = ds.filter_contents([entity]).reader(index="frame").to_arrow_table()
+    return f"{entity}:{component}" in table.column_names
 
 
 def rows(ds, entity, component):
@@ -48,9 +54,16 @@ def main(path, expected_path):
     ds = srv.client().get_dataset("rec")
     points = rows(ds, "/world/ego/lidar/points", "Points3D:positions")
     classes = rows(ds, "/world/ego/lidar/points", "Points3D:class_ids")
-    truth = rows(ds, "/world/ego/truth/points", "Points3D:class_ids")
+    layers = want["layers"]
+    optional = {"truth_points": ("/world/ego/truth/points", "Points3D:class_ids"),
+                "segments": ("/world/ego/lidar/segments", "Points3D:colors"),
+                "clusters": ("/world/ego/lidar/clusters", "Points3D:colors")}
+    for layer, (entity, component) in optional.items():
+        if layer not in layers and has(ds, entity, component):
+            fail(f"{entity} is in the recording but layer {layer} was not asked for")
+    truth = rows(ds, *optional["truth_points"]) if "truth_points" in layers else None
+    segments = rows(ds, *optional["segments"]) if "segments" in layers else None
     boxes = rows(ds, "/world/ego/truth/boxes", "Boxes3D:centers")
-    segments = rows(ds, "/world/ego/lidar/segments", "Points3D:colors")
     for f in want["frames"]:
         seq = f["seq"]
         if seq not in points:
@@ -63,16 +76,18 @@ def main(path, expected_path):
         hist = {str(k): v for k, v in collections.Counter(classes[seq][1]).items()}
         if hist != f["class_histogram"]:
             fail(f"frame {seq}: class ids {hist} != {f['class_histogram']}")
-        thist = {str(k): v for k, v in collections.Counter(truth[seq][1]).items()}
-        if thist != f["truth_histogram"]:
-            fail(f"frame {seq}: truth class ids differ")
+        if truth is not None:
+            thist = {str(k): v for k, v in collections.Counter(truth[seq][1]).items()}
+            if thist != f["truth_histogram"]:
+                fail(f"frame {seq}: truth class ids differ")
         # One colour per segment id: as many distinct colours as segments (ids hash to colours, rarely alike).
-        colours = segments.get(seq, (None, []))[1]
-        if len(colours) != f["points"] or not (0.9 * f["segments"] <= len(set(colours)) <= f["segments"]):
-            fail(f"frame {seq}: {len(colours)} segment points in {len(set(colours))} colours, expected {f['points']} in {f['segments']}")
+        if segments is not None:
+            colours = segments.get(seq, (None, []))[1]
+            if len(colours) != f["points"] or not (0.9 * f["segments"] <= len(set(colours)) <= f["segments"]):
+                fail(f"frame {seq}: {len(colours)} segment points in {len(set(colours))} colours, expected {f['points']} in {f['segments']}")
         if len(boxes.get(seq, (None, []))[1]) != f["truth_boxes"]:
             fail(f"frame {seq}: {len(boxes.get(seq, (None, []))[1])} truth boxes, expected {f['truth_boxes']}")
-    print(json.dumps({"frames": len(want["frames"]), "entities_checked": 5}))
+    print(json.dumps({"frames": len(want["frames"]), "layers": layers}))
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ pub use schema::{
 use crate::error::{Error, Result};
 use crate::frame::{
     Annotations, Box3, ClusterStats, Ecosystem, Frame, GroundTruth, InputLayout, KnnGraph, PointCloud, Pose,
-    RecordedChannel, RecordedMessage, RecordedSchema, WeakLabel,
+    RecordedChannel, RecordedMessage, RecordedSchema, VoxelMap, WeakLabel,
 };
 
 /// A fixed-size value stored little-endian in a byte column.
@@ -103,6 +103,21 @@ fn invalid(what: String) -> Error {
 /// The layout must describe the cloud: kept indices rising and within the
 /// input, and the input exactly the kept points plus the dropped ones.
 fn check_layout(layout: &InputLayout, count: usize) -> Result<()> {
+    let count = match &layout.voxels {
+        None => count,
+        Some(v) => {
+            if let Some(bad) = v
+                .stands_for
+                .iter()
+                .find(|&&w| w != VoxelMap::REMOVED && w as usize >= count)
+            {
+                return Err(invalid(format!(
+                    "layout.voxel_stands_for names point {bad} of a {count}-point cloud"
+                )));
+            }
+            v.stands_for.len()
+        }
+    };
     let expected = count + layout.dropped.len();
     if layout.input_points != expected {
         return Err(invalid(format!(
@@ -208,6 +223,10 @@ pub fn encode(frame: &Frame, ticket: u64, options: EncodeOptions) -> Vec<u8> {
             input_points: frame.layout.input_points as u32,
             kept: frame.layout.kept.as_deref().map(column_bytes),
             dropped: flat_bytes(&frame.layout.dropped),
+            voxel_stands_for: frame.layout.voxels.as_ref().map(|v| column_bytes(&v.stands_for)),
+            voxel_before: frame.layout.voxels.as_ref().map_or_else(Vec::new, |v| {
+                v.before.concat().iter().flat_map(|x| x.to_le_bytes()).collect()
+            }),
         }),
         weak_labels: frame
             .weak_labels
@@ -227,6 +246,11 @@ pub fn encode(frame: &Frame, ticket: u64, options: EncodeOptions) -> Vec<u8> {
             translation: pose.translation.to_vec(),
             rotation: pose.rotation.to_vec(),
         }),
+        sensor_origin: if frame.sensor_origin == [0.0; 3] {
+            Vec::new()
+        } else {
+            frame.sensor_origin.to_vec()
+        },
         annotations: Some(AnnotationsMsg {
             knn: a.knn.as_ref().filter(|_| options.knn).map(|g| Knn {
                 k: g.k as u32,
@@ -290,17 +314,35 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
     let count = points.len();
     let layout = match msg.layout {
         None => InputLayout::identity(count),
-        Some(l) => InputLayout {
-            input_points: l.input_points as usize,
-            kept: l.kept.map(|b| column("layout.kept", &b, n)).transpose()?,
-            dropped: {
-                let values: Vec<f32> = column("layout.dropped", &l.dropped, None)?;
-                values
-                    .chunks(4)
-                    .map(|c| fixed("layout.dropped", c))
-                    .collect::<Result<_>>()?
-            },
-        },
+        Some(l) => {
+            let voxels = match l.voxel_stands_for {
+                None => None,
+                Some(b) => {
+                    let stands_for: Vec<u32> = column("layout.voxel_stands_for", &b, None)?;
+                    let m = stands_for.len();
+                    let before: Vec<f32> = column("layout.voxel_before", &l.voxel_before, Some(4 * m))?;
+                    let part = |k: usize| before[k * m..(k + 1) * m].to_vec();
+                    Some(VoxelMap {
+                        before: [part(0), part(1), part(2), part(3)],
+                        stands_for,
+                    })
+                }
+            };
+            // `kept` describes the cloud before downsampling, when there was one.
+            let kept_len = voxels.as_ref().map_or(n, |v| Some(v.stands_for.len()));
+            InputLayout {
+                input_points: l.input_points as usize,
+                kept: l.kept.map(|b| column("layout.kept", &b, kept_len)).transpose()?,
+                dropped: {
+                    let values: Vec<f32> = column("layout.dropped", &l.dropped, None)?;
+                    values
+                        .chunks(4)
+                        .map(|c| fixed("layout.dropped", c))
+                        .collect::<Result<_>>()?
+                },
+                voxels,
+            }
+        }
     };
     check_layout(&layout, count)?;
     if let Some(bad) = msg.weak_labels.iter().find(|l| l.point as usize >= count) {
@@ -382,6 +424,10 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
             .collect(),
         truth,
         ego_pose,
+        sensor_origin: match msg.sensor_origin.as_slice() {
+            [] => [0.0; 3],
+            origin => fixed("sensor_origin", origin)?,
+        },
         annotations,
         passthrough: recorded_messages(msg.passthrough),
     })
@@ -506,6 +552,7 @@ mod tests {
                 input_points: 7,
                 kept: Some(vec![0, 1, 3, 4, 6]),
                 dropped: vec![[f32::NAN, 0.0, 0.0, 1.0], [f32::INFINITY, 1.0, 2.0, 3.0]],
+                voxels: None,
             },
             points,
             weak_labels: vec![WeakLabel { point: 4, class: 13 }],
@@ -519,6 +566,7 @@ mod tests {
                 translation: [1.0, -2.0, 0.5],
                 rotation: [0.0, 0.0, 0.6, 0.8],
             }),
+            sensor_origin: [1.5, -0.25, 1.8],
             annotations: Annotations {
                 knn: Some(KnnGraph {
                     k: 2,
@@ -591,6 +639,28 @@ mod tests {
         };
         assert!(same(&frame, &back), "{frame:?}\n!=\n{back:?}");
         assert_eq!(back.layout.dropped[0][0].to_bits(), f32::NAN.to_bits());
+    }
+
+    #[test]
+    fn a_voxel_downsampled_layout_survives_the_round_trip() {
+        let mut cloud = PointCloud::with_capacity(4);
+        for i in 0..4 {
+            cloud.push(i as f32, 0.0, 0.0, 1.0);
+        }
+        let mut frame = Frame::new(3, 10, "velo", cloud);
+        let mut merged = PointCloud::with_capacity(2);
+        merged.push(0.5, 0.0, 0.0, 1.0);
+        merged.push(2.5, 0.0, 0.0, 1.0);
+        frame.merge_points(&[0, 0, 1, 1], merged);
+        frame.retain_points(&[true, false]);
+        let back = decode(&encode(&frame, 0, EncodeOptions::default())).unwrap();
+        assert_eq!(back.layout, frame.layout);
+        assert_eq!(*back.layout.scatter(&[7u16], 0), [7, 7, 0, 0]);
+        // A voxel map naming a point the cloud does not have is refused.
+        let mut msg = EdgeFrame::decode(encode(&frame, 0, EncodeOptions::default()).as_slice()).unwrap();
+        msg.layout.as_mut().unwrap().voxel_stands_for = Some(column_bytes(&[0u32, 0, 1, 5]));
+        let e = decode(&msg.encode_to_vec()).unwrap_err().to_string();
+        assert!(e.contains("voxel_stands_for names point 1"), "{e}");
     }
 
     #[test]

@@ -48,6 +48,9 @@ pub struct EdgeFrame {
     /// Recorded messages carried to the sinks.
     #[prost(message, repeated, tag = "14")]
     pub passthrough: Vec<Recorded>,
+    /// The sensor's position in the points' frame (x, y, z); empty = the origin.
+    #[prost(float, repeated, tag = "15")]
+    pub sensor_origin: Vec<f32>,
 }
 
 /// Point columns (f32 LE, ring u16 LE, rgba u32 LE).
@@ -88,6 +91,14 @@ pub struct Layout {
     /// Dropped points' x, y, z, intensity, f32 LE.
     #[prost(bytes = "vec", tag = "3")]
     pub dropped: Vec<u8>,
+    /// After voxel downsampling: the working point standing for each point
+    /// before it, u32 LE ([`crate::frame::VoxelMap::stands_for`]).
+    #[prost(bytes = "vec", optional, tag = "4")]
+    pub voxel_stands_for: Option<Vec<u8>>,
+    /// The cloud before voxel downsampling: its x, then y, z and intensity
+    /// columns, f32 LE.
+    #[prost(bytes = "vec", tag = "5")]
+    pub voxel_before: Vec<u8>,
 }
 
 /// A weak label.
