@@ -10,6 +10,7 @@ pub mod merge;
 pub mod runtime;
 pub mod segment;
 pub mod sim;
+pub mod waymo;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;
 

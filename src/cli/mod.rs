@@ -143,6 +143,28 @@ enum ConvertCommand {
         #[arg(long, value_delimiter = ',', value_name = "NN,NN")]
         sequences: Option<Vec<String>>,
     },
+    /// Waymo Open Dataset segments (.tfrecord of waymo.open_dataset.Frame) to
+    /// drive logs under /waymo: merged LiDAR points in the vehicle frame, 3D
+    /// boxes, per-point labels where present, weak labels, the vehicle pose.
+    Waymo {
+        /// A .tfrecord segment, or a folder: every .tfrecord in it, a log each (OUT-SEGMENT.mcap).
+        input: PathBuf,
+        /// The output MCAP file.
+        #[arg(long)]
+        out: PathBuf,
+        /// The LiDARs to merge.
+        #[arg(long, default_value = "TOP,FRONT,SIDE_LEFT,SIDE_RIGHT,REAR")]
+        lidars: String,
+        /// Only the strongest return (by default both).
+        #[arg(long)]
+        first_return_only: bool,
+        /// Weak labels per frame sampled from the per-point labels (frames that have them).
+        #[arg(long, default_value = "20")]
+        labels_per_frame: String,
+        /// Seed of the weak-label sampling.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -204,6 +226,13 @@ enum BenchCommand {
         /// KITTI velodyne .bin sweeps.
         #[arg(long, value_name = "FILE")]
         kitti: Vec<PathBuf>,
+    },
+    /// `convert waymo`: frames per second on simulated full-size frames (five
+    /// LiDARs, ~180k points), against the sensor's 10 Hz.
+    Waymo {
+        /// Frames to convert.
+        #[arg(long, default_value_t = 40)]
+        frames: usize,
     },
     /// Instances and fitted boxes: ms per frame and box AP on held-out simulated
     /// drives, against the axis-aligned fit.
@@ -377,6 +406,57 @@ fn execute(command: Command) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Convert {
+            what:
+                ConvertCommand::Waymo {
+                    input,
+                    out,
+                    lidars,
+                    first_return_only,
+                    labels_per_frame,
+                    seed,
+                },
+        } => {
+            let options = lidarflow::convert::waymo::WaymoOptions {
+                lidars: lidarflow::convert::waymo::parse_lidars(&lidars)?,
+                second_return: !first_return_only,
+                labels: lidarflow::weak_labels::LabelCount::parse(&labels_per_frame)?,
+                seed,
+            };
+            let segments = lidarflow::convert::waymo::segments_in(&input)?;
+            let bar = indicatif::ProgressBar::new(segments.len() as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} segments {msg}")
+                    .expect("valid template")
+                    .progress_chars("=> "),
+            );
+            for segment in &segments {
+                let target = if segments.len() > 1 {
+                    let stem = out.file_stem().unwrap_or_default().to_string_lossy();
+                    let name = segment.file_stem().unwrap_or_default().to_string_lossy();
+                    out.with_file_name(format!("{stem}-{name}.mcap"))
+                } else {
+                    out.clone()
+                };
+                let mut frames = 0u64;
+                let report = lidarflow::convert::waymo::convert_segment(segment, &target, &options, || {
+                    frames += 1;
+                    bar.set_message(format!("({frames} frames of {})", segment.display()));
+                })?;
+                bar.inc(1);
+                bar.suspend(|| {
+                    println!(
+                        "wrote {}: {} frames ({} with boxes, {} with point labels)",
+                        target.display(),
+                        report.frames,
+                        report.with_boxes,
+                        report.with_labels
+                    )
+                });
+            }
+            bar.finish_and_clear();
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Eval {
             pred,
             truth,
@@ -423,6 +503,10 @@ fn execute(command: Command) -> Result<ExitCode> {
             }
             BenchCommand::Expand { frames, labels, grid } => {
                 print!("{}", bench::expand::run(frames.max(1), labels, grid)?);
+                Ok(ExitCode::SUCCESS)
+            }
+            BenchCommand::Waymo { frames } => {
+                print!("{}", bench::waymo::run(frames.max(1))?.report());
                 Ok(ExitCode::SUCCESS)
             }
             BenchCommand::Detect { frames } => {

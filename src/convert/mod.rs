@@ -6,3 +6,4 @@
 //! into a converter.
 
 pub mod kitti;
+pub mod waymo;

@@ -42,6 +42,8 @@ const TRANSFORM: Schema = Schema {
 pub struct DriveLogWriter {
     out: McapOut,
     prefix: String,
+    /// The cloud's topic under the prefix.
+    cloud_topic: String,
     classes: Arc<ClassTable>,
     frames: u64,
 }
@@ -78,9 +80,16 @@ impl DriveLogWriter {
         Ok(Self {
             out,
             prefix: prefix.trim_end_matches('/').to_string(),
+            cloud_topic: "velo/pointcloud".into(),
             classes,
             frames: 0,
         })
+    }
+
+    /// Write the cloud on `{prefix}/{topic}` instead of `{prefix}/velo/pointcloud`.
+    pub fn with_cloud_topic(mut self, topic: &str) -> Self {
+        self.cloud_topic = topic.trim_matches('/').to_string();
+        self
     }
 
     fn cloud_message(frame: &Frame) -> Vec<u8> {
@@ -113,32 +122,35 @@ impl DriveLogWriter {
         let cloud = Self::cloud_message(frame);
         let id = self
             .out
-            .channel(&format!("{prefix}/velo/pointcloud"), LABELS_ROS2, None)?;
+            .channel(&format!("{prefix}/{}", self.cloud_topic), LABELS_ROS2, None)?;
         self.out.write(id, seq, t, t, &cloud)?;
         if let Some(truth) = &frame.truth {
-            let labels = LabelSource {
-                semantic: truth.semantic.as_deref(),
-                instance: truth.instance.as_deref(),
-                cluster: None,
-                segment: None,
-            };
-            let fields = labelled_fields();
-            let n = frame.layout.input_points;
-            let w = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), LABELLED_POINT_STEP, n));
-            let data = ros::write_pointcloud2(
-                w,
-                frame.stamp_ns,
-                &frame.frame_id,
-                &fields,
-                LABELLED_POINT_STEP,
-                n,
-                true,
-                |d| encode_labelled(frame, labels, d),
-            );
-            let id = self
-                .out
-                .channel(&format!("{prefix}/truth/labels"), LABELS_ROS2, Some("truth-labels"))?;
-            self.out.write(id, seq, t, t, &data)?;
+            // Boxes alone (a Waymo frame without segmentation labels): no labelled cloud of zeros.
+            if truth.semantic.is_some() || truth.instance.is_some() {
+                let labels = LabelSource {
+                    semantic: truth.semantic.as_deref(),
+                    instance: truth.instance.as_deref(),
+                    cluster: None,
+                    segment: None,
+                };
+                let fields = labelled_fields();
+                let n = frame.layout.input_points;
+                let w = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), LABELLED_POINT_STEP, n));
+                let data = ros::write_pointcloud2(
+                    w,
+                    frame.stamp_ns,
+                    &frame.frame_id,
+                    &fields,
+                    LABELLED_POINT_STEP,
+                    n,
+                    true,
+                    |d| encode_labelled(frame, labels, d),
+                );
+                let id = self
+                    .out
+                    .channel(&format!("{prefix}/truth/labels"), LABELS_ROS2, Some("truth-labels"))?;
+                self.out.write(id, seq, t, t, &data)?;
+            }
             let boxes = encode_boxes(frame, &truth.boxes, &self.classes, false);
             let id = self
                 .out

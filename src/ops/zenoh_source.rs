@@ -29,6 +29,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "encoding", kind: ParamKind::Choice(&["auto", "ros2", "foxglove"]), default: ParamDefault::Value("\"auto\""), doc: "payload format; auto = by the sample's encoding" },
         ParamSpec { name: "keep_no_returns", kind: ParamKind::Bool, default: ParamDefault::Value("false"), doc: "keep points at exactly (0, 0, 0); by default they are no-returns, published back but not processed" },
         ParamSpec { name: "buffer", kind: ParamKind::Int { min: 1, max: 1024 }, default: ParamDefault::Value("4"), doc: "samples held before the oldest is dropped" },
+        ParamSpec { name: "sensor_origin", kind: ParamKind::Floats { len: 3 }, default: ParamDefault::Value("[0.0, 0.0, 0.0]"), doc: "the sensor's position in the clouds' frame, metres (clouds published in base_link): normals face it and the range view is taken from it" },
     ],
     replicable: false,
     build: |p, ctx| Ok(NodeBody::Source(Box::new(ZenohSource::open(p, session_from(p, ctx)?)?))),
@@ -50,6 +51,7 @@ pub struct ZenohSource {
     dropped: Arc<AtomicU64>,
     malformed: u64,
     seq: u64,
+    sensor_origin: [f32; 3],
 }
 
 impl ZenohSource {
@@ -98,6 +100,10 @@ impl ZenohSource {
             dropped,
             malformed: 0,
             seq: 0,
+            sensor_origin: {
+                let o = p.optional_floats("sensor_origin").expect("has a default");
+                [o[0] as f32, o[1] as f32, o[2] as f32]
+            },
         })
     }
 
@@ -134,6 +140,7 @@ impl Source for ZenohSource {
             frame.layout = decoded.cloud.layout;
             frame.topic = r.key;
             frame.ecosystem = format.ecosystem();
+            frame.sensor_origin = self.sensor_origin;
             self.seq += 1;
             return Ok(Some(frame));
         }

@@ -1,0 +1,399 @@
+//! Waymo range images to points, as the Open Dataset's own
+//! `range_image_utils` computes them: per row an inclination (the calibration's
+//! list, or uniform between its bounds, top row first), per column an azimuth
+//! corrected by the extrinsic's yaw, range × direction, then the extrinsic into
+//! the vehicle frame, then, for the top LiDAR, each pixel's own vehicle pose
+//! (the sweep takes 0.1 s while the car moves) and back into the vehicle frame
+//! of the frame's time.
+
+use std::io::Read;
+
+use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use prost::Message;
+use rayon::prelude::*;
+
+use super::proto::{LaserCalibration, MatrixFloat, MatrixInt32, MatrixShape, Transform};
+use crate::error::{Error, Result};
+
+/// The largest matrix a compressed range image may inflate to (the top
+/// LiDAR's is 64 × 2650 × 6 floats, 4 MB): a hostile stream cannot ask for more.
+const INFLATED_LIMIT: u64 = 256 << 20;
+
+/// A row-major `[rows, cols, channels]` matrix.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image<T> {
+    /// Rows (beams).
+    pub rows: usize,
+    /// Columns (azimuth steps).
+    pub cols: usize,
+    /// Values per pixel.
+    pub channels: usize,
+    /// `rows × cols × channels` values.
+    pub data: Vec<T>,
+}
+
+impl<T: Copy> Image<T> {
+    /// Channel `c` of pixel (`row`, `col`).
+    pub fn at(&self, row: usize, col: usize, c: usize) -> T {
+        self.data[(row * self.cols + col) * self.channels + c]
+    }
+}
+
+fn inflate(bytes: &[u8], what: &str) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    flate2::read::ZlibDecoder::new(bytes)
+        .take(INFLATED_LIMIT + 1)
+        .read_to_end(&mut out)
+        .map_err(|e| Error::Decode(format!("{what}: not a zlib stream ({e})")))?;
+    if out.len() as u64 > INFLATED_LIMIT {
+        return Err(Error::Decode(format!(
+            "{what}: inflates to more than {INFLATED_LIMIT} bytes"
+        )));
+    }
+    Ok(out)
+}
+
+fn shape_of(shape: Option<&MatrixShape>, len: usize, channels: usize, what: &str) -> Result<(usize, usize)> {
+    let dims = shape.map_or(&[][..], |s| &s.dims[..]);
+    let [rows, cols, c] = dims else {
+        return Err(Error::Decode(format!(
+            "{what}: shape {dims:?}, expected [rows, cols, {channels}]"
+        )));
+    };
+    let (rows, cols, c) = (*rows, *cols, *c);
+    if rows < 0 || cols < 0 || c as usize != channels {
+        return Err(Error::Decode(format!(
+            "{what}: shape {dims:?}, expected [rows, cols, {channels}]"
+        )));
+    }
+    let (rows, cols) = (rows as usize, cols as usize);
+    if rows.checked_mul(cols).and_then(|p| p.checked_mul(channels)) != Some(len) {
+        return Err(Error::Decode(format!(
+            "{what}: shape {dims:?} holds {} values, the data {len}",
+            rows * cols * channels
+        )));
+    }
+    Ok((rows, cols))
+}
+
+/// A serialised matrix message: its values and shape.
+trait Matrix: Message + Default {
+    type Value;
+    /// The message's name, for errors.
+    const NAME: &'static str;
+    fn into_parts(self) -> (Vec<Self::Value>, Option<MatrixShape>);
+}
+
+impl Matrix for MatrixFloat {
+    type Value = f32;
+    const NAME: &'static str = "MatrixFloat";
+    fn into_parts(self) -> (Vec<f32>, Option<MatrixShape>) {
+        (self.data, self.shape)
+    }
+}
+
+impl Matrix for MatrixInt32 {
+    type Value = i32;
+    const NAME: &'static str = "MatrixInt32";
+    fn into_parts(self) -> (Vec<i32>, Option<MatrixShape>) {
+        (self.data, self.shape)
+    }
+}
+
+/// A zlib-compressed matrix of `channels` per pixel, its shape checked against its data.
+fn image<M: Matrix>(bytes: &[u8], channels: usize, what: &str) -> Result<Image<M::Value>> {
+    let m =
+        M::decode(&inflate(bytes, what)?[..]).map_err(|e| Error::Decode(format!("{what}: not a {} ({e})", M::NAME)))?;
+    let (data, shape) = m.into_parts();
+    let (rows, cols) = shape_of(shape.as_ref(), data.len(), channels, what)?;
+    Ok(Image {
+        rows,
+        cols,
+        channels,
+        data,
+    })
+}
+
+/// A zlib-compressed `MatrixFloat` of `channels` per pixel.
+pub fn float_image(bytes: &[u8], channels: usize, what: &str) -> Result<Image<f32>> {
+    image::<MatrixFloat>(bytes, channels, what)
+}
+
+/// A zlib-compressed `MatrixInt32` of `channels` per pixel.
+pub fn int_image(bytes: &[u8], channels: usize, what: &str) -> Result<Image<i32>> {
+    image::<MatrixInt32>(bytes, channels, what)
+}
+
+/// A `Transform`'s 4×4 row-major matrix as a rigid transform.
+pub fn isometry(t: &Transform, what: &str) -> Result<Isometry3<f64>> {
+    if t.transform.len() != 16 || t.transform.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Decode(format!(
+            "{what}: {} values, expected a finite 4×4 matrix",
+            t.transform.len()
+        )));
+    }
+    let m = Matrix4::from_row_slice(&t.transform);
+    let rotation = Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+    Ok(Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        UnitQuaternion::from_rotation_matrix(&rotation),
+    ))
+}
+
+/// How one LiDAR's pixels map to directions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaserGeometry {
+    /// Inclination of each row, radians, row 0 the highest.
+    pub inclinations: Vec<f64>,
+    /// The LiDAR in the vehicle frame.
+    pub extrinsic: Isometry3<f64>,
+    /// The extrinsic's yaw, taken off every column's azimuth.
+    pub azimuth_correction: f64,
+}
+
+impl LaserGeometry {
+    /// From the calibration, for an image of `rows` rows.
+    pub fn new(c: &LaserCalibration, rows: usize) -> Result<Self> {
+        let extrinsic_m = c
+            .extrinsic
+            .as_ref()
+            .ok_or_else(|| Error::Decode("laser calibration without an extrinsic".into()))?;
+        let extrinsic = isometry(extrinsic_m, "laser extrinsic")?;
+        let m = &extrinsic_m.transform;
+        let azimuth_correction = m[4].atan2(m[0]);
+        let mut inclinations = if c.beam_inclinations.is_empty() {
+            let (lo, hi) = (
+                c.beam_inclination_min.unwrap_or(0.0),
+                c.beam_inclination_max.unwrap_or(0.0),
+            );
+            (0..rows)
+                .map(|r| lo + (hi - lo) * (r as f64 + 0.5) / rows as f64)
+                .collect::<Vec<_>>()
+        } else {
+            c.beam_inclinations.clone()
+        };
+        if inclinations.len() != rows {
+            return Err(Error::Decode(format!(
+                "laser calibration has {} beam inclinations for a {rows}-row range image",
+                inclinations.len()
+            )));
+        }
+        // Calibrations list the bottom beam first; images put the top row first.
+        inclinations.reverse();
+        Ok(Self {
+            inclinations,
+            extrinsic,
+            azimuth_correction,
+        })
+    }
+
+    /// Azimuth of column `col` of `cols`, radians, in the LiDAR's frame.
+    pub fn azimuth(&self, col: usize, cols: usize) -> f64 {
+        let ratio = (cols as f64 - col as f64 - 0.5) / cols as f64;
+        (ratio * 2.0 - 1.0) * std::f64::consts::PI - self.azimuth_correction
+    }
+}
+
+/// One point of a range image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelPoint {
+    /// In the vehicle frame at the frame's time, metres.
+    pub position: [f32; 3],
+    /// Intensity as recorded.
+    pub intensity: f32,
+    /// Pulse elongation.
+    pub elongation: f32,
+    /// Whether it lies in a no-label zone.
+    pub in_no_label_zone: bool,
+    /// Its row (beam) and column.
+    pub row: u16,
+    /// Its column.
+    pub col: u16,
+}
+
+/// The points of a range image (`[rows, cols, 4]`: range, intensity,
+/// elongation, no-label zone), pixels with a positive range, row by row.
+/// `pixel_pose` (`[rows, cols, 6]`: roll, pitch, yaw, x, y, z of the vehicle in
+/// the world) and `frame_pose` (the vehicle in the world at the frame's time)
+/// together undo the vehicle's motion during the sweep.
+pub fn points(
+    range: &Image<f32>,
+    geometry: &LaserGeometry,
+    pixel_pose: Option<&Image<f32>>,
+    frame_pose: Option<&Isometry3<f64>>,
+) -> Result<Vec<PixelPoint>> {
+    if range.channels != 4 || geometry.inclinations.len() != range.rows {
+        return Err(Error::Decode(format!(
+            "range image of {} rows × {} channels for a calibration of {} rows",
+            range.rows,
+            range.channels,
+            geometry.inclinations.len()
+        )));
+    }
+    if let Some(p) = pixel_pose {
+        if (p.rows, p.cols, p.channels) != (range.rows, range.cols, 6) {
+            return Err(Error::Decode(format!(
+                "range image pose is {}×{}×{}, the range image {}×{}",
+                p.rows, p.cols, p.channels, range.rows, range.cols
+            )));
+        }
+    }
+    let to_frame = frame_pose.map(|p| p.inverse());
+    let azimuths: Vec<(f64, f64)> = (0..range.cols)
+        .map(|c| geometry.azimuth(c, range.cols).sin_cos())
+        .collect();
+    let rows: Vec<Vec<PixelPoint>> = (0..range.rows)
+        .into_par_iter()
+        .map(|row| {
+            let (sin_i, cos_i) = geometry.inclinations[row].sin_cos();
+            let mut out = Vec::with_capacity(range.cols);
+            // Neighbouring pixels mostly share a pose: the last one's transform is reused.
+            let mut last: Option<([f32; 6], Isometry3<f64>)> = None;
+            for (col, &(sin_a, cos_a)) in azimuths.iter().enumerate() {
+                let r = range.at(row, col, 0) as f64;
+                if r.is_nan() || r <= 0.0 {
+                    continue;
+                }
+                let in_sensor = Point3::new(cos_a * cos_i * r, sin_a * cos_i * r, sin_i * r);
+                let mut p = geometry.extrinsic * in_sensor;
+                if let (Some(pose), Some(to_frame)) = (pixel_pose, &to_frame) {
+                    let v: [f32; 6] = std::array::from_fn(|c| pose.at(row, col, c));
+                    let transform = match &last {
+                        Some((seen, t)) if *seen == v => *t,
+                        _ => {
+                            let [roll, pitch, yaw, x, y, z] = v.map(f64::from);
+                            let pixel = Isometry3::from_parts(
+                                Translation3::from(Vector3::new(x, y, z)),
+                                UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+                            );
+                            let t = to_frame * pixel;
+                            last = Some((v, t));
+                            t
+                        }
+                    };
+                    p = transform * p;
+                }
+                out.push(PixelPoint {
+                    position: [p.x as f32, p.y as f32, p.z as f32],
+                    intensity: range.at(row, col, 1),
+                    elongation: range.at(row, col, 2),
+                    in_no_label_zone: range.at(row, col, 3) > 0.0,
+                    row: row as u16,
+                    col: col as u16,
+                });
+            }
+            out
+        })
+        .collect();
+    Ok(rows.concat())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_2x3_range_image_gives_the_hand_computed_points() {
+        // A LiDAR 1 m ahead of and 2 m above the vehicle origin, turned 90° left
+        // (its x is the vehicle's y). Inclinations listed bottom first: -0.1, +0.2.
+        let extrinsic = Transform {
+            transform: vec![
+                0.0, -1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 1.0,
+            ],
+        };
+        let calibration = LaserCalibration {
+            name: Some(2),
+            beam_inclinations: vec![-0.1, 0.2],
+            beam_inclination_min: None,
+            beam_inclination_max: None,
+            extrinsic: Some(extrinsic),
+        };
+        let g = LaserGeometry::new(&calibration, 2).unwrap();
+        assert_eq!(g.inclinations, [0.2, -0.1], "top row first");
+        assert!((g.azimuth_correction - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // Column azimuths before the correction: (ratio·2 − 1)·π with ratio (3 − c − 0.5)/3:
+        // 2π/3, 0, −2π/3; after it, each minus π/2.
+        let pi = std::f64::consts::PI;
+        for (c, want) in [
+            (0, 2.0 * pi / 3.0 - pi / 2.0),
+            (1, -pi / 2.0),
+            (2, -2.0 * pi / 3.0 - pi / 2.0),
+        ] {
+            assert!((g.azimuth(c, 3) - want).abs() < 1e-12, "column {c}");
+        }
+        // Ranges: row 0 (incl 0.2): 10, 0 (no return), 5; row 1 (incl -0.1): 0, 8, 0.
+        let range = Image {
+            rows: 2,
+            cols: 3,
+            channels: 4,
+            data: vec![
+                10.0, 0.5, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0, 0.25, 0.0, 1.0, //
+                0.0, 0.0, 0.0, 0.0, 8.0, 0.75, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0,
+            ],
+        };
+        let pts = points(&range, &g, None, None).unwrap();
+        assert_eq!(pts.len(), 3);
+        let expect = |r: f64, incl: f64, az: f64| {
+            // In the sensor frame, then the extrinsic: vehicle (x, y, z) = (1 − y_s, x_s, 2 + z_s).
+            let (xs, ys, zs) = (az.cos() * incl.cos() * r, az.sin() * incl.cos() * r, incl.sin() * r);
+            [(1.0 - ys) as f32, xs as f32, (2.0 + zs) as f32]
+        };
+        let close = |a: [f32; 3], b: [f32; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5);
+        assert!(
+            close(pts[0].position, expect(10.0, 0.2, g.azimuth(0, 3))),
+            "{:?}",
+            pts[0]
+        );
+        assert!(
+            close(pts[1].position, expect(5.0, 0.2, g.azimuth(2, 3))),
+            "{:?}",
+            pts[1]
+        );
+        assert!(close(pts[2].position, expect(8.0, -0.1, -pi / 2.0)), "{:?}", pts[2]);
+        // Column 1 looks along the sensor's azimuth 0 − π/2, its −y: the vehicle's +x, 1 m ahead of the origin.
+        assert!((pts[2].position[0] - (1.0 + 8.0 * 0.1f64.cos()) as f32).abs() < 1e-5);
+        assert!(pts[2].position[1].abs() < 1e-5);
+        assert_eq!(
+            (pts[1].intensity, pts[1].in_no_label_zone, pts[2].row, pts[2].col),
+            (0.25, true, 1, 1)
+        );
+    }
+
+    #[test]
+    fn uniform_inclinations_are_cell_centres_between_the_bounds() {
+        let calibration = LaserCalibration {
+            name: Some(2),
+            beam_inclinations: vec![],
+            beam_inclination_min: Some(-0.4),
+            beam_inclination_max: Some(0.4),
+            extrinsic: Some(Transform {
+                transform: vec![
+                    1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+                ],
+            }),
+        };
+        let g = LaserGeometry::new(&calibration, 4).unwrap();
+        let want = [0.3, 0.1, -0.1, -0.3];
+        assert!(
+            g.inclinations.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12),
+            "{:?}",
+            g.inclinations
+        );
+    }
+
+    #[test]
+    fn bad_streams_and_shapes_are_errors() {
+        assert!(float_image(b"not zlib", 4, "ri")
+            .unwrap_err()
+            .to_string()
+            .contains("ri: not a zlib stream"));
+        let m = MatrixFloat {
+            data: vec![0.0; 10],
+            shape: Some(MatrixShape { dims: vec![2, 3, 4] }),
+        };
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+        std::io::Write::write_all(&mut z, &m.encode_to_vec()).unwrap();
+        let e = float_image(&z.finish().unwrap(), 4, "ri").unwrap_err().to_string();
+        assert!(e.contains("holds 24 values, the data 10"), "{e}");
+    }
+}
