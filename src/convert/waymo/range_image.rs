@@ -360,6 +360,46 @@ mod tests {
     }
 
     #[test]
+    fn a_pixels_own_pose_moves_its_point_into_the_frames_vehicle_pose() {
+        // One pixel straight ahead at 10 m. While it was fired the vehicle stood at (2, 0, 0) in the
+        // world, turned 90° left; at the frame's time it stands at (1, 0, 0), not turned.
+        let identity = Transform {
+            transform: vec![
+                1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+            ],
+        };
+        let calibration = LaserCalibration {
+            name: Some(1),
+            beam_inclinations: vec![0.0],
+            beam_inclination_min: None,
+            beam_inclination_max: None,
+            extrinsic: Some(identity),
+        };
+        let g = LaserGeometry::new(&calibration, 1).unwrap();
+        let range = Image {
+            rows: 1,
+            cols: 1,
+            channels: 4,
+            data: vec![10.0, 1.0, 0.0, 0.0],
+        };
+        let pose = Image {
+            rows: 1,
+            cols: 1,
+            channels: 6,
+            data: vec![0.0, 0.0, std::f32::consts::FRAC_PI_2, 2.0, 0.0, 0.0],
+        };
+        let frame = Isometry3::translation(1.0, 0.0, 0.0);
+        let p = points(&range, &g, Some(&pose), Some(&frame)).unwrap()[0].position;
+        // In the world: (2, 0, 0) + Rz(90°)·(10, 0, 0) = (2, 10, 0); in the frame's vehicle pose: (1, 10, 0).
+        assert!(
+            (p[0] - 1.0).abs() < 1e-5 && (p[1] - 10.0).abs() < 1e-5 && p[2].abs() < 1e-5,
+            "{p:?}"
+        );
+        // Without the poses, the point stays where the LiDAR saw it.
+        assert_eq!(points(&range, &g, None, None).unwrap()[0].position, [10.0, 0.0, 0.0]);
+    }
+
+    #[test]
     fn uniform_inclinations_are_cell_centres_between_the_bounds() {
         let calibration = LaserCalibration {
             name: Some(2),
