@@ -431,13 +431,8 @@ fn execute(command: Command) -> Result<ExitCode> {
                     .progress_chars("=> "),
             );
             for segment in &segments {
-                let target = if segments.len() > 1 {
-                    let stem = out.file_stem().unwrap_or_default().to_string_lossy();
-                    let name = segment.file_stem().unwrap_or_default().to_string_lossy();
-                    out.with_file_name(format!("{stem}-{name}.mcap"))
-                } else {
-                    out.clone()
-                };
+                let name = segment.file_stem().unwrap_or_default().to_string_lossy();
+                let target = lidarflow::convert::part_log(&out, &name, segments.len() > 1);
                 let mut frames = 0u64;
                 let report = lidarflow::convert::waymo::convert_segment(segment, &target, &options, || {
                     frames += 1;

@@ -306,18 +306,7 @@ fn find_layout(dir: &Path) -> Result<Layout> {
     Ok(Layout { bins, stamps })
 }
 
-/// What a conversion did.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct ConvertReport {
-    /// Frames written.
-    pub frames: usize,
-    /// Frames with boxes from `label_2`.
-    pub with_boxes: usize,
-    /// Frames with SemanticKITTI labels.
-    pub with_labels: usize,
-    /// Warnings (missing files).
-    pub warnings: Vec<String>,
-}
+pub use super::ConvertReport;
 
 /// The sequences of an odometry / SemanticKITTI root (`sequences/NN/velodyne`),
 /// by name in order; `None` when `dir` is not such a root.
@@ -373,12 +362,7 @@ pub fn convert_all(
     let several = seqs.len() > 1;
     let mut logs = Vec::new();
     for (name, seq) in &seqs {
-        let target = if several {
-            let stem = out.file_stem().unwrap_or_default().to_string_lossy();
-            out.with_file_name(format!("{stem}-{name}.mcap"))
-        } else {
-            out.to_path_buf()
-        };
+        let target = super::part_log(out, name, several);
         tracing::info!("converting sequence {name} to {}", target.display());
         let report = convert(seq, &target, labels, seed)?;
         logs.push((target, report));

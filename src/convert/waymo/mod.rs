@@ -21,7 +21,7 @@ use nalgebra::Isometry3;
 use prost::Message;
 use rayon::prelude::*;
 
-use super::kitti::ConvertReport;
+use super::ConvertReport;
 use crate::error::{Error, Result};
 use crate::frame::{Box3, ClassTable, Ecosystem, Frame, GroundTruth, PointCloud, Pose};
 use crate::io::drive_log::DriveLogWriter;
