@@ -416,6 +416,219 @@ fn damaged_segments_are_errors_naming_file_and_record() {
     }
 }
 
+#[test]
+fn the_second_return_is_moved_by_the_pose_that_comes_with_the_first() {
+    // The Open Dataset stores the top LiDAR's per-pixel pose with the first return only; upstream
+    // applies it to both. Here every pixel was fired with the vehicle 3 m along the world's y, and
+    // the frame's pose is the origin: both returns' points move 3 m along y.
+    let dir = tempfile::tempdir().unwrap();
+    let plain = tiny_segment(dir.path(), |_, _| {});
+    let plain_log = dir.path().join("plain.mcap");
+    convert_segment(&plain, &plain_log, &WaymoOptions::default(), || {}).unwrap();
+    let still = read_back(&plain_log).remove(0);
+    let moved_segment = tiny_segment(dir.path(), |m, b| {
+        b.clear();
+        let pose = MatrixFloat {
+            data: [0.0, 0.0, 0.0, 0.0, 3.0, 0.0].repeat(6),
+            shape: Some(MatrixShape { dims: vec![2, 3, 6] }),
+        };
+        let laser = &mut m.lasers[0];
+        let mut second = laser.ri_return1.clone().unwrap();
+        laser.ri_return1.as_mut().unwrap().range_image_pose_compressed = Some(zlib(&pose.encode_to_vec()));
+        second.range_image_pose_compressed = None;
+        laser.ri_return2 = Some(second);
+        write_record(b, &m.encode_to_vec());
+    });
+    let moved_log = dir.path().join("moved.mcap");
+    convert_segment(&moved_segment, &moved_log, &WaymoOptions::default(), || {}).unwrap();
+    let moved = read_back(&moved_log).remove(0);
+    assert_eq!(
+        (still.len(), moved.len()),
+        (5, 10),
+        "return 2 repeats return 1's five pixels"
+    );
+    let ring = moved.points.ring.as_ref().unwrap();
+    for (j, &r) in ring.iter().enumerate() {
+        let i = j % 5;
+        assert_eq!(r, still.points.ring.as_ref().unwrap()[i] + if j < 5 { 0 } else { 256 });
+        let (a, b) = (still.points.position(i), moved.points.position(j));
+        assert!(
+            (b[0] - a[0]).abs() < 1e-5 && (b[1] - a[1] - 3.0).abs() < 1e-5 && (b[2] - a[2]).abs() < 1e-5,
+            "point {j}: {a:?} moved to {b:?}"
+        );
+    }
+}
+
+/// A rigid transform as Waymo's 4×4 row-major `Transform`: rotation
+/// Rz(yaw)·Ry(pitch)·Rx(roll), then translation.
+fn waymo_transform(roll: f64, pitch: f64, yaw: f64, t: [f64; 3]) -> Transform {
+    let r = nalgebra::Rotation3::from_euler_angles(roll, pitch, yaw);
+    let m = r.matrix();
+    Transform {
+        transform: vec![
+            m[(0, 0)],
+            m[(0, 1)],
+            m[(0, 2)],
+            t[0],
+            m[(1, 0)],
+            m[(1, 1)],
+            m[(1, 2)],
+            t[1],
+            m[(2, 0)],
+            m[(2, 1)],
+            m[(2, 2)],
+            t[2],
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        ],
+    }
+}
+
+fn zlib_matrix(data: Vec<f32>, dims: [i32; 3]) -> Vec<u8> {
+    zlib(
+        &MatrixFloat {
+            data,
+            shape: Some(MatrixShape { dims: dims.to_vec() }),
+        }
+        .encode_to_vec(),
+    )
+}
+
+/// A range image of `rows × cols` where about `valid` of the pixels have a return.
+fn random_image(rows: usize, cols: usize, valid: f32, rng: &mut lidarflow::rng::Rng) -> Vec<f32> {
+    let mut data = vec![0f32; rows * cols * 4];
+    for px in data.chunks_exact_mut(4) {
+        if rng.unit() < valid {
+            px[0] = 1.0 + 60.0 * rng.unit();
+            px[1] = rng.unit();
+            px[2] = 0.2 * rng.unit();
+        }
+    }
+    data
+}
+
+/// Frames shaped like the Open Dataset's: a top LiDAR with listed (uneven)
+/// inclinations, a tilted extrinsic, both returns and a per-pixel pose that
+/// changes column by column (one pixel with a pose of its own), under a
+/// frame pose far from the world's origin; a side LiDAR with uniform
+/// inclinations, turned 90°.
+fn sensor_like_frame(k: u64, rng: &mut lidarflow::rng::Rng) -> WaymoFrame {
+    let (rows, cols) = (8usize, 40usize);
+    let mut pose = vec![0f32; rows * cols * 6];
+    for (p, px) in pose.chunks_exact_mut(6).enumerate() {
+        let col = (p % cols) as f32;
+        px.copy_from_slice(&[0.01, -0.02, 0.5 + 0.01 * col, 1200.0 + 0.05 * col, -340.0, 3.0]);
+    }
+    pose[(5 * cols + 7) * 6 + 4] += 0.75;
+    let top_image = |valid, pose: Option<Vec<f32>>, rng: &mut lidarflow::rng::Rng| RangeImage {
+        range_image_compressed: Some(zlib_matrix(random_image(rows, cols, valid, rng), [8, 40, 4])),
+        range_image_pose_compressed: pose.map(|p| zlib_matrix(p, [8, 40, 6])),
+        segmentation_label_compressed: None,
+    };
+    let top = Laser {
+        name: Some(1),
+        ri_return1: Some(top_image(0.9, Some(pose), rng)),
+        ri_return2: Some(top_image(0.2, None, rng)),
+    };
+    let side = Laser {
+        name: Some(3),
+        ri_return1: Some(RangeImage {
+            range_image_compressed: Some(zlib_matrix(random_image(6, 20, 0.5, rng), [6, 20, 4])),
+            range_image_pose_compressed: None,
+            segmentation_label_compressed: None,
+        }),
+        ri_return2: None,
+    };
+    WaymoFrame {
+        context: Some(Context {
+            name: Some("sensor-like".into()),
+            laser_calibrations: vec![
+                LaserCalibration {
+                    name: Some(3),
+                    beam_inclinations: Vec::new(),
+                    beam_inclination_min: Some(-1.2),
+                    beam_inclination_max: Some(0.3),
+                    extrinsic: Some(waymo_transform(0.0, 0.0, std::f64::consts::FRAC_PI_2, [0.9, 1.0, 0.9])),
+                },
+                LaserCalibration {
+                    name: Some(1),
+                    beam_inclinations: vec![-0.31, -0.22, -0.16, -0.1, -0.05, -0.01, 0.02, 0.04],
+                    beam_inclination_min: None,
+                    beam_inclination_max: None,
+                    extrinsic: Some(waymo_transform(0.004, -0.012, 0.3, [1.43, 0.02, 2.18])),
+                },
+            ],
+        }),
+        timestamp_micros: Some(1_600_000_000_000_000 + k as i64 * 100_000),
+        pose: Some(waymo_transform(0.01, -0.02, 0.6, [1201.0, -340.0, 3.0])),
+        lasers: vec![side, top],
+        laser_labels: Vec::new(),
+    }
+}
+
+#[test]
+fn points_match_an_independent_numpy_conversion_of_the_same_records() {
+    if !common::python_imports("grpc_tools, google.protobuf, numpy", "grpcio-tools and numpy") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let segment = dir.path().join("sensor-like.tfrecord");
+    let mut rng = lidarflow::rng::Rng::new(11, 0);
+    let mut bytes = Vec::new();
+    for k in 0..3 {
+        write_record(&mut bytes, &sensor_like_frame(k, &mut rng).encode_to_vec());
+    }
+    std::fs::write(&segment, &bytes).unwrap();
+    let log = dir.path().join("sensor-like.mcap");
+    assert_eq!(
+        convert_segment(&segment, &log, &WaymoOptions::default(), || {})
+            .unwrap()
+            .frames,
+        3
+    );
+    let ours = read_back(&log);
+    let out = std::process::Command::new("python3")
+        .arg(common::root().join("tests/python/waymo_points.py"))
+        .arg(&segment)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let theirs: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let theirs = theirs["frames"].as_array().unwrap();
+    assert_eq!(ours.len(), theirs.len());
+    for (k, (got, want)) in ours.iter().zip(theirs).enumerate() {
+        let points = want["points"].as_array().unwrap();
+        let ring = want["ring"].as_array().unwrap();
+        assert_eq!(got.len(), points.len(), "frame {k}: one point per pixel with a range");
+        let got_ring = got.points.ring.as_ref().unwrap();
+        let mut worst = 0f64;
+        for (j, (p, r)) in points.iter().zip(ring).enumerate() {
+            let p: Vec<f64> = p.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            assert_eq!(
+                got_ring[j] as u64,
+                r.as_u64().unwrap(),
+                "frame {k} point {j}: LiDAR, return and row"
+            );
+            let q = got.points.position(j);
+            let d = (0..3).map(|c| (q[c] as f64 - p[c]).abs()).fold(0.0, f64::max);
+            worst = worst.max(d);
+            // float32 of a point within ~70 m of the vehicle: a few micrometres.
+            assert!(
+                d < 2e-5 * (1.0 + p[..3].iter().map(|v| v.abs()).fold(0.0, f64::max)),
+                "frame {k} point {j}: ours {q:?}, numpy {p:?}"
+            );
+            // (as f32: JSON's decimal of the float64 may come back an ulp off in float64.)
+            assert_eq!(got.points.intensity[j], p[3] as f32, "frame {k} point {j}: intensity");
+        }
+        eprintln!(
+            "frame {k}: {} points, largest difference from numpy {worst:.2e} m",
+            points.len()
+        );
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(256))]
 

@@ -28,6 +28,28 @@ pub fn process_cpu_time() -> Duration {
     tv(usage.ru_utime) + tv(usage.ru_stime)
 }
 
+/// Run the Python peer `tests/python/SCRIPT` with `args` and read the JSON
+/// it prints, or say why it did not run.
+pub fn python_peer(script: &str, args: &[&std::ffi::OsStr]) -> std::result::Result<serde_json::Value, String> {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/python")
+        .join(script);
+    let out = std::process::Command::new("python3")
+        .arg(&script)
+        .args(args)
+        .output()
+        .map_err(|e| format!("cannot run python3: {e}"))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(format!(
+            "{} failed: {}; pip install -r tests/requirements.txt",
+            script.display(),
+            err.lines().last().unwrap_or("no output")
+        ));
+    }
+    serde_json::from_slice(&out.stdout).map_err(|e| format!("{}: unreadable output: {e}", script.display()))
+}
+
 /// The median of some measurements.
 pub fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(|a, b| a.total_cmp(b));

@@ -26,6 +26,10 @@ pub struct WaymoFigures {
     pub frames_per_s: f64,
     /// Frames per second of reading and decoding alone (records, zlib, points), no log written.
     pub decode_frames_per_s: f64,
+    /// The numpy peer's frames per second (records, zlib, points; no log), or why it did not run.
+    pub peer_frames_per_s: std::result::Result<f64, String>,
+    /// Size of the drive log written, bytes per frame.
+    pub log_bytes_per_frame: f64,
     /// Threads rayon had.
     pub threads: usize,
 }
@@ -36,14 +40,26 @@ impl WaymoFigures {
         format!(
             "convert waymo, {} simulated full-size frames ({:.0} points each, 5 LiDARs), {} threads:\n  \
              {:.1} frames/s ({:.1} ms per frame); the sensor delivers 10 frames/s, the goal is 20 ({:.2}× of it)\n  \
-             reading and decoding alone (no drive log written): {:.1} frames/s\n",
+             reading and decoding alone (no drive log written): {:.1} frames/s\n  \
+             drive log: {:.2} MB per frame\n  \
+             {}\n",
             self.frames,
             self.points_per_frame,
             self.threads,
             self.frames_per_s,
             1e3 / self.frames_per_s,
             self.frames_per_s / 20.0,
-            self.decode_frames_per_s
+            self.decode_frames_per_s,
+            self.log_bytes_per_frame / 1e6,
+            match &self.peer_frames_per_s {
+                Ok(peer) => format!(
+                    "peer, the same decoding in numpy (tests/python/waymo_points.py): {peer:.1} frames/s; \
+                     lidarflow's decoding {:.1}× it, the whole conversion {:.1}×",
+                    self.decode_frames_per_s / peer,
+                    self.frames_per_s / peer
+                ),
+                Err(why) => format!("peer, numpy (tests/python/waymo_points.py): not run ({why})"),
+            }
         )
     }
 }
@@ -108,12 +124,13 @@ fn frame(k: u64, rng: &mut Rng) -> Frame {
         name: Some(1),
         ri_return1: Some(RangeImage {
             range_image_compressed: Some(matrix(range_image(top_rows, top_cols, 0.95, 75.0, rng), [64, 2650, 4])),
-            range_image_pose_compressed: Some(matrix(pose.clone(), [64, 2650, 6])),
+            range_image_pose_compressed: Some(matrix(pose, [64, 2650, 6])),
             segmentation_label_compressed: None,
         }),
         ri_return2: Some(RangeImage {
             range_image_compressed: Some(matrix(range_image(top_rows, top_cols, 0.05, 75.0, rng), [64, 2650, 4])),
-            range_image_pose_compressed: Some(matrix(pose, [64, 2650, 6])),
+            // As in the Open Dataset: the pose comes with the first return only.
+            range_image_pose_compressed: None,
             segmentation_label_compressed: None,
         }),
     };
@@ -156,6 +173,15 @@ fn frame(k: u64, rng: &mut Rng) -> Frame {
     }
 }
 
+/// The numpy peer's frames per second on `segment`.
+fn numpy_peer(segment: &std::path::Path) -> std::result::Result<f64, String> {
+    let v = super::python_peer("waymo_points.py", &[segment.as_os_str(), "--time".as_ref()])?;
+    match (v["frames"].as_f64(), v["seconds"].as_f64()) {
+        (Some(frames), Some(seconds)) if seconds > 0.0 => Ok(frames / seconds),
+        _ => Err(format!("waymo_points.py: no frames or seconds in {v}")),
+    }
+}
+
 /// Write `frames` simulated frames as a segment and convert it.
 pub fn run(frames: usize) -> Result<WaymoFigures> {
     let dir = std::env::temp_dir().join(format!("lidarflow-bench-waymo-{}", std::process::id()));
@@ -184,12 +210,18 @@ pub fn run(frames: usize) -> Result<WaymoFigures> {
     let points = lidarflow::io::mcap_reader::McapReader::open(&out, Default::default())?
         .next_frame()?
         .map_or(0, |f| f.len());
+    let peer_frames_per_s = numpy_peer(&segment);
+    let log_bytes = std::fs::metadata(&out)
+        .map_err(|e| lidarflow::Error::file(&out, e))?
+        .len();
     let _ = std::fs::remove_dir_all(&dir);
     Ok(WaymoFigures {
         frames: report.frames,
         points_per_frame: points as f64,
         frames_per_s: report.frames as f64 / wall,
         decode_frames_per_s,
+        peer_frames_per_s,
+        log_bytes_per_frame: log_bytes as f64 / report.frames.max(1) as f64,
         threads: rayon::current_num_threads(),
     })
 }

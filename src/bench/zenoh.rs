@@ -27,32 +27,20 @@ fn session(listen: Option<u16>, connect: Option<u16>, shm: bool) -> Result<zenoh
 
 /// The Python peer's p50 and p99 (ms) for each payload size, or why it did not run.
 fn python_peer(sizes: &[usize], runs: usize, shm: bool) -> std::result::Result<Vec<(f64, f64)>, String> {
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/zenoh_hop.py");
     let sizes_arg = sizes.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
-    let mut cmd = std::process::Command::new("python3");
-    cmd.arg(&script)
-        .args(["--sizes", &sizes_arg, "--runs", &runs.to_string()]);
+    let runs = runs.to_string();
+    let mut args: Vec<&std::ffi::OsStr> = ["--sizes", &sizes_arg, "--runs", &runs].map(AsRef::as_ref).to_vec();
     if !shm {
-        cmd.arg("--no-shm");
+        args.push("--no-shm".as_ref());
     }
-    let out = cmd.output().map_err(|e| format!("cannot run python3: {e}"))?;
-    if !out.status.success() {
-        let err = String::from_utf8_lossy(&out.stderr);
-        return Err(format!(
-            "{} failed: {}",
-            script.display(),
-            err.lines().last().unwrap_or("no output")
-        ));
-    }
-    let v: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| format!("{}: unreadable output: {e}", script.display()))?;
+    let v = super::python_peer("zenoh_hop.py", &args)?;
     sizes
         .iter()
         .map(|size| {
             let row = &v[size.to_string()];
             match (row[0].as_f64(), row[1].as_f64()) {
                 (Some(p50), Some(p99)) => Ok((p50, p99)),
-                _ => Err(format!("{}: no figure for {size} bytes", script.display())),
+                _ => Err(format!("zenoh_hop.py: no figure for {size} bytes")),
             }
         })
         .collect()
@@ -172,7 +160,7 @@ pub fn run(frame: Frame, runs: usize, shm: bool) -> Result<String> {
             rows[1].1,
             raw50 / rows[0].0,
         ),
-        Err(why) => format!("peer, Python eclipse-zenoh: not run ({why}; pip install eclipse-zenoh)\n"),
+        Err(why) => format!("peer, Python eclipse-zenoh: not run ({why})\n"),
     };
     let transport = if shm {
         format!(

@@ -26,6 +26,16 @@ pub struct Schema {
     pub message_encoding: &'static str,
 }
 
+/// zstd's level for chunks. Level 1 writes point clouds 1.3-2× faster than
+/// zstd's default 3, for logs 5% larger (`lidarflow bench waymo`: 2.93 MB
+/// per frame against 2.78): floats barely compress, and the writer is on the
+/// critical path of every converter and sink.
+pub const ZSTD_LEVEL: u32 = 1;
+
+/// zstd's worker threads: chunks compress on them while the writing thread
+/// builds the next message.
+pub const ZSTD_THREADS: u32 = 2;
+
 /// An output MCAP file.
 pub struct McapOut {
     path: PathBuf,
@@ -34,7 +44,7 @@ pub struct McapOut {
 }
 
 impl McapOut {
-    /// Create the file (and its folder).
+    /// Create the file (and its folder); zstd chunks at [`ZSTD_LEVEL`] on [`ZSTD_THREADS`] workers.
     pub fn create(path: &Path, compression: Option<Compression>, profile: &str) -> Result<Self> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
@@ -42,6 +52,12 @@ impl McapOut {
         let file = File::create(path).map_err(|e| Error::file(path, e))?;
         let writer = WriteOptions::new()
             .compression(compression)
+            .compression_level(if matches!(compression, Some(Compression::Zstd)) {
+                ZSTD_LEVEL
+            } else {
+                0
+            })
+            .compression_threads(ZSTD_THREADS)
             .profile(profile)
             .library(concat!("lidarflow ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::with_capacity(1 << 20, file))

@@ -34,7 +34,8 @@ pub const ZENOH_KEYS: [ParamSpec; 4] = [
 ];
 
 /// A Zenoh node's session keys: those of [`ZENOH_KEYS`], unset unless the
-/// node overrides the pipeline's `[zenoh]` table.
+/// node overrides the pipeline's `[zenoh]` table (used by the Zenoh operators only).
+#[cfg(feature = "zenoh")]
 pub(super) const NODE_SESSION_PARAMS: [ParamSpec; 4] = [
     node_override(ZENOH_KEYS[0]),
     node_override(ZENOH_KEYS[1]),
@@ -42,6 +43,7 @@ pub(super) const NODE_SESSION_PARAMS: [ParamSpec; 4] = [
     node_override(ZENOH_KEYS[3]),
 ];
 
+#[cfg(feature = "zenoh")]
 const fn node_override(key: ParamSpec) -> ParamSpec {
     ParamSpec {
         default: ParamDefault::Optional,

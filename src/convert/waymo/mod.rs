@@ -135,23 +135,54 @@ pub fn to_frame(msg: &proto::Frame, seq: u64, options: &WaymoOptions, classes: &
         .collect();
     lasers.sort_by_key(|l| l.name);
     let mut images = Vec::new();
+    let mut poses = Vec::new();
     for laser in lasers {
         let name = laser.name.unwrap_or(0);
         let calibration = calibrations
             .iter()
             .find(|c| c.name == laser.name)
             .ok_or_else(|| Error::Decode(format!("LiDAR {name} has no calibration in the frame's context")))?;
+        // Upstream stores the top LiDAR's per-pixel pose with the first
+        // return only and applies it to both; it is inflated once per LiDAR.
+        let pose = [&laser.ri_return1, &laser.ri_return2]
+            .into_iter()
+            .find_map(|r| r.as_ref()?.range_image_pose_compressed.as_ref())
+            .map(|bytes| {
+                poses.push((name, bytes));
+                poses.len() - 1
+            });
         let returns = [(1u16, &laser.ri_return1), (2, &laser.ri_return2)];
         for (ret, image) in returns.into_iter().filter(|(r, _)| *r == 1 || options.second_return) {
             if let Some(image) = image.as_ref().filter(|i| i.range_image_compressed.is_some()) {
-                images.push((name, ret, calibration, image));
+                images.push(Source {
+                    lidar: name,
+                    ret,
+                    calibration,
+                    image,
+                    pose,
+                });
             }
         }
     }
-    // Each image inflates and projects on its own: the two cores share the top LiDAR's two returns.
+    // Every image and pose inflates on its own, then every image projects
+    // on its own: the two cores share the top LiDAR's large images.
+    let (poses, inflated) = rayon::join(
+        || {
+            poses
+                .par_iter()
+                .map(|(name, bytes)| float_image(bytes, 6, &format!("LiDAR {name} range image pose")))
+                .collect::<Result<Vec<_>>>()
+        },
+        || images.par_iter().map(Source::inflate).collect::<Result<Vec<_>>>(),
+    );
+    let (poses, inflated) = (poses?, inflated?);
     let decoded: Vec<ImagePoints> = images
         .par_iter()
-        .map(|&(name, ret, calibration, image)| image_points(name, ret, calibration, image, frame_pose.as_ref()))
+        .zip(inflated)
+        .map(|(source, (range, labels))| {
+            let pose = source.pose.map(|i| &poses[i]);
+            source.points(range, labels, pose, frame_pose.as_ref())
+        })
         .collect::<Result<_>>()?;
     let n: usize = decoded.iter().map(|d| d.points.len()).sum();
     let mut cloud = PointCloud::with_capacity(n);
@@ -216,6 +247,16 @@ pub fn to_frame(msg: &proto::Frame, seq: u64, options: &WaymoOptions, classes: &
     Ok(frame)
 }
 
+/// One return of one LiDAR, as the frame holds it.
+struct Source<'a> {
+    lidar: i32,
+    ret: u16,
+    calibration: &'a proto::LaserCalibration,
+    image: &'a proto::RangeImage,
+    /// Index of the LiDAR's per-pixel pose, where it has one.
+    pose: Option<usize>,
+}
+
 /// One range image's points, and its labels where it has them.
 struct ImagePoints {
     lidar: i32,
@@ -224,44 +265,51 @@ struct ImagePoints {
     labels: Option<range_image::Image<i32>>,
 }
 
-/// Inflate one return's images and project its points.
-fn image_points(
-    name: i32,
-    ret: u16,
-    calibration: &proto::LaserCalibration,
-    image: &proto::RangeImage,
-    frame_pose: Option<&Isometry3<f64>>,
-) -> Result<ImagePoints> {
-    let what = format!("LiDAR {name} return {ret}");
-    let compressed = image.range_image_compressed.as_ref().expect("filtered on it");
-    let range = float_image(compressed, 4, &format!("{what} range image"))?;
-    let geometry = LaserGeometry::new(calibration, range.rows).map_err(|e| Error::Decode(format!("{what}: {e}")))?;
-    let pose = image
-        .range_image_pose_compressed
-        .as_ref()
-        .map(|b| float_image(b, 6, &format!("{what} range image pose")))
-        .transpose()?;
-    let labels = image
-        .segmentation_label_compressed
-        .as_ref()
-        .map(|b| int_image(b, 2, &format!("{what} segmentation labels")))
-        .transpose()?;
-    if let Some(l) = &labels {
-        if (l.rows, l.cols) != (range.rows, range.cols) {
-            return Err(Error::Decode(format!(
-                "{what}: segmentation labels are {}×{}, the range image {}×{}",
-                l.rows, l.cols, range.rows, range.cols
-            )));
-        }
+impl Source<'_> {
+    fn what(&self) -> String {
+        format!("LiDAR {} return {}", self.lidar, self.ret)
     }
-    let points = range_image::points(&range, &geometry, pose.as_ref(), frame_pose)
-        .map_err(|e| Error::Decode(format!("{what}: {e}")))?;
-    Ok(ImagePoints {
-        lidar: name,
-        ret,
-        points,
-        labels,
-    })
+
+    /// The return's range image and segmentation labels, inflated and checked against each other.
+    fn inflate(&self) -> Result<(range_image::Image<f32>, Option<range_image::Image<i32>>)> {
+        let what = self.what();
+        let compressed = self.image.range_image_compressed.as_ref().expect("filtered on it");
+        let range = float_image(compressed, 4, &format!("{what} range image"))?;
+        let labels = self
+            .image
+            .segmentation_label_compressed
+            .as_ref()
+            .map(|b| int_image(b, 2, &format!("{what} segmentation labels")))
+            .transpose()?;
+        if let Some(l) = &labels {
+            if (l.rows, l.cols) != (range.rows, range.cols) {
+                return Err(Error::Decode(format!(
+                    "{what}: segmentation labels are {}×{}, the range image {}×{}",
+                    l.rows, l.cols, range.rows, range.cols
+                )));
+            }
+        }
+        Ok((range, labels))
+    }
+
+    /// The return's points, moved by the LiDAR's per-pixel `pose` where it has one.
+    fn points(
+        &self,
+        range: range_image::Image<f32>,
+        labels: Option<range_image::Image<i32>>,
+        pose: Option<&range_image::Image<f32>>,
+        frame_pose: Option<&Isometry3<f64>>,
+    ) -> Result<ImagePoints> {
+        let error = |e: Error| Error::Decode(format!("{}: {e}", self.what()));
+        let geometry = LaserGeometry::new(self.calibration, range.rows).map_err(error)?;
+        let points = range_image::points(&range, &geometry, pose, frame_pose).map_err(error)?;
+        Ok(ImagePoints {
+            lidar: self.lidar,
+            ret: self.ret,
+            points,
+            labels,
+        })
+    }
 }
 
 /// The `.tfrecord` files of `input`: the file itself, or every one in the folder, by name.

@@ -12,7 +12,7 @@ use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaterni
 use prost::Message;
 use rayon::prelude::*;
 
-use super::proto::{LaserCalibration, MatrixFloat, MatrixInt32, MatrixShape, Transform};
+use super::proto::{LaserCalibration, MatrixInt32, MatrixShape, Transform};
 use crate::error::{Error, Result};
 
 /// The largest matrix a compressed range image may inflate to (the top
@@ -40,7 +40,8 @@ impl<T: Copy> Image<T> {
 }
 
 fn inflate(bytes: &[u8], what: &str) -> Result<Vec<u8>> {
-    let mut out = Vec::new();
+    // Range images deflate about 3:1; sizing for that spares the regrowth copies.
+    let mut out = Vec::with_capacity((bytes.len() * 4).min(INFLATED_LIMIT as usize));
     flate2::read::ZlibDecoder::new(bytes)
         .take(INFLATED_LIMIT + 1)
         .read_to_end(&mut out)
@@ -76,36 +77,9 @@ fn shape_of(shape: Option<&MatrixShape>, len: usize, channels: usize, what: &str
     Ok((rows, cols))
 }
 
-/// A serialised matrix message: its values and shape.
-trait Matrix: Message + Default {
-    type Value;
-    /// The message's name, for errors.
-    const NAME: &'static str;
-    fn into_parts(self) -> (Vec<Self::Value>, Option<MatrixShape>);
-}
-
-impl Matrix for MatrixFloat {
-    type Value = f32;
-    const NAME: &'static str = "MatrixFloat";
-    fn into_parts(self) -> (Vec<f32>, Option<MatrixShape>) {
-        (self.data, self.shape)
-    }
-}
-
-impl Matrix for MatrixInt32 {
-    type Value = i32;
-    const NAME: &'static str = "MatrixInt32";
-    fn into_parts(self) -> (Vec<i32>, Option<MatrixShape>) {
-        (self.data, self.shape)
-    }
-}
-
-/// A zlib-compressed matrix of `channels` per pixel, its shape checked against its data.
-fn image<M: Matrix>(bytes: &[u8], channels: usize, what: &str) -> Result<Image<M::Value>> {
-    let m =
-        M::decode(&inflate(bytes, what)?[..]).map_err(|e| Error::Decode(format!("{what}: not a {} ({e})", M::NAME)))?;
-    let (data, shape) = m.into_parts();
-    let (rows, cols) = shape_of(shape.as_ref(), data.len(), channels, what)?;
+/// An image from a matrix's values and shape, the two checked against each other.
+fn image<T>(data: Vec<T>, shape: Option<&MatrixShape>, channels: usize, what: &str) -> Result<Image<T>> {
+    let (rows, cols) = shape_of(shape, data.len(), channels, what)?;
     Ok(Image {
         rows,
         cols,
@@ -114,14 +88,64 @@ fn image<M: Matrix>(bytes: &[u8], channels: usize, what: &str) -> Result<Image<M
     })
 }
 
+/// A serialised `MatrixFloat`'s values and shape. Upstream packs the values
+/// (`[packed = true]`), so they are one run of little-endian floats, read in
+/// one pass here rather than one prost call per value (an eighth of a frame's
+/// conversion time); unpacked values, which the wire format allows, are read too.
+fn decode_matrix_float(mut buf: &[u8]) -> std::result::Result<(Vec<f32>, Option<MatrixShape>), String> {
+    use prost::encoding::{decode_key, decode_varint, skip_field, DecodeContext, WireType};
+    fn delimited<'a>(buf: &mut &'a [u8]) -> std::result::Result<&'a [u8], String> {
+        let len = decode_varint(buf).map_err(|e| e.to_string())?;
+        let len = usize::try_from(len).ok().filter(|&l| l <= buf.len());
+        let (field, rest) = buf.split_at(len.ok_or("a field runs past the message's end")?);
+        *buf = rest;
+        Ok(field)
+    }
+    let (mut data, mut shape) = (Vec::new(), None::<MatrixShape>);
+    while !buf.is_empty() {
+        let (tag, wire) = decode_key(&mut buf).map_err(|e| e.to_string())?;
+        match (tag, wire) {
+            (1, WireType::LengthDelimited) => {
+                let packed = delimited(&mut buf)?;
+                if packed.len() % 4 != 0 {
+                    return Err(format!("{} bytes of packed floats", packed.len()));
+                }
+                data.reserve(packed.len() / 4);
+                data.extend(
+                    packed
+                        .chunks_exact(4)
+                        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+                );
+            }
+            (1, WireType::ThirtyTwoBit) => {
+                let (value, rest) = buf
+                    .split_first_chunk::<4>()
+                    .ok_or("a float runs past the message's end")?;
+                data.push(f32::from_le_bytes(*value));
+                buf = rest;
+            }
+            (2, WireType::LengthDelimited) => {
+                let field = delimited(&mut buf)?;
+                shape.get_or_insert_default().merge(field).map_err(|e| e.to_string())?;
+            }
+            _ => skip_field(wire, tag, &mut buf, DecodeContext::default()).map_err(|e| e.to_string())?,
+        }
+    }
+    Ok((data, shape))
+}
+
 /// A zlib-compressed `MatrixFloat` of `channels` per pixel.
 pub fn float_image(bytes: &[u8], channels: usize, what: &str) -> Result<Image<f32>> {
-    image::<MatrixFloat>(bytes, channels, what)
+    let (data, shape) = decode_matrix_float(&inflate(bytes, what)?)
+        .map_err(|e| Error::Decode(format!("{what}: not a MatrixFloat ({e})")))?;
+    image(data, shape.as_ref(), channels, what)
 }
 
 /// A zlib-compressed `MatrixInt32` of `channels` per pixel.
 pub fn int_image(bytes: &[u8], channels: usize, what: &str) -> Result<Image<i32>> {
-    image::<MatrixInt32>(bytes, channels, what)
+    let m = MatrixInt32::decode(&inflate(bytes, what)?[..])
+        .map_err(|e| Error::Decode(format!("{what}: not a MatrixInt32 ({e})")))?;
+    image(m.data, m.shape.as_ref(), channels, what)
 }
 
 /// A `Transform`'s 4×4 row-major matrix as a rigid transform.
@@ -211,6 +235,57 @@ pub struct PixelPoint {
     pub col: u16,
 }
 
+/// Each pixel's point moved from the vehicle's pose when it was fired into
+/// the vehicle's pose at the frame's time.
+struct MotionCompensation<'a> {
+    pose: &'a Image<f32>,
+    to_frame: &'a Isometry3<f64>,
+    /// Per column: its top pixel's pose and transform. A column fires at one
+    /// instant, so its pixels share a pose; a pixel whose pose differs gets its own.
+    columns: Vec<([f32; 6], Isometry3<f64>)>,
+}
+
+impl<'a> MotionCompensation<'a> {
+    fn new(pose: &'a Image<f32>, to_frame: &'a Isometry3<f64>) -> Self {
+        let columns = (0..pose.cols)
+            .into_par_iter()
+            .map(|col| {
+                let v = Self::pose_at(pose, 0, col);
+                (v, Self::transform(v, to_frame))
+            })
+            .collect();
+        Self {
+            pose,
+            to_frame,
+            columns,
+        }
+    }
+
+    fn pose_at(pose: &Image<f32>, row: usize, col: usize) -> [f32; 6] {
+        std::array::from_fn(|c| pose.at(row, col, c))
+    }
+
+    /// The pixel's pose (roll, pitch, yaw, x, y, z in the world) followed by the world into the frame's vehicle pose.
+    fn transform(v: [f32; 6], to_frame: &Isometry3<f64>) -> Isometry3<f64> {
+        let [roll, pitch, yaw, x, y, z] = v.map(f64::from);
+        to_frame
+            * Isometry3::from_parts(
+                Translation3::from(Vector3::new(x, y, z)),
+                UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+            )
+    }
+
+    fn apply(&self, row: usize, col: usize, p: &Point3<f64>) -> Point3<f64> {
+        let v = Self::pose_at(self.pose, row, col);
+        let (seen, transform) = &self.columns[col];
+        if *seen == v {
+            transform * p
+        } else {
+            Self::transform(v, self.to_frame) * p
+        }
+    }
+}
+
 /// The points of a range image (`[rows, cols, 4]`: range, intensity,
 /// elongation, no-label zone), pixels with a positive range, row by row.
 /// `pixel_pose` (`[rows, cols, 6]`: roll, pitch, yaw, x, y, z of the vehicle in
@@ -238,17 +313,21 @@ pub fn points(
             )));
         }
     }
+    if range.rows == 0 || range.cols == 0 {
+        return Ok(Vec::new());
+    }
     let to_frame = frame_pose.map(|p| p.inverse());
     let azimuths: Vec<(f64, f64)> = (0..range.cols)
         .map(|c| geometry.azimuth(c, range.cols).sin_cos())
         .collect();
+    let compensation = pixel_pose
+        .zip(to_frame.as_ref())
+        .map(|(pose, to_frame)| MotionCompensation::new(pose, to_frame));
     let rows: Vec<Vec<PixelPoint>> = (0..range.rows)
         .into_par_iter()
         .map(|row| {
             let (sin_i, cos_i) = geometry.inclinations[row].sin_cos();
             let mut out = Vec::with_capacity(range.cols);
-            // Neighbouring pixels mostly share a pose: the last one's transform is reused.
-            let mut last: Option<([f32; 6], Isometry3<f64>)> = None;
             for (col, &(sin_a, cos_a)) in azimuths.iter().enumerate() {
                 let r = range.at(row, col, 0) as f64;
                 if r.is_nan() || r <= 0.0 {
@@ -256,22 +335,8 @@ pub fn points(
                 }
                 let in_sensor = Point3::new(cos_a * cos_i * r, sin_a * cos_i * r, sin_i * r);
                 let mut p = geometry.extrinsic * in_sensor;
-                if let (Some(pose), Some(to_frame)) = (pixel_pose, &to_frame) {
-                    let v: [f32; 6] = std::array::from_fn(|c| pose.at(row, col, c));
-                    let transform = match &last {
-                        Some((seen, t)) if *seen == v => *t,
-                        _ => {
-                            let [roll, pitch, yaw, x, y, z] = v.map(f64::from);
-                            let pixel = Isometry3::from_parts(
-                                Translation3::from(Vector3::new(x, y, z)),
-                                UnitQuaternion::from_euler_angles(roll, pitch, yaw),
-                            );
-                            let t = to_frame * pixel;
-                            last = Some((v, t));
-                            t
-                        }
-                    };
-                    p = transform * p;
+                if let Some(compensation) = &compensation {
+                    p = compensation.apply(row, col, &p);
                 }
                 out.push(PixelPoint {
                     position: [p.x as f32, p.y as f32, p.z as f32],
@@ -290,6 +355,7 @@ pub fn points(
 
 #[cfg(test)]
 mod tests {
+    use super::super::proto::MatrixFloat;
     use super::*;
 
     #[test]
@@ -397,6 +463,95 @@ mod tests {
         );
         // Without the poses, the point stays where the LiDAR saw it.
         assert_eq!(points(&range, &g, None, None).unwrap()[0].position, [10.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_pixel_whose_pose_differs_from_its_columns_top_pixel_uses_its_own() {
+        // Two rows, both straight ahead at 10 m (inclination 0). The top pixel was fired with the
+        // vehicle at the world's origin, the bottom one with it 3 m along y; the frame's pose is the origin.
+        let calibration = LaserCalibration {
+            name: Some(1),
+            beam_inclinations: vec![0.0, 0.0],
+            beam_inclination_min: None,
+            beam_inclination_max: None,
+            extrinsic: Some(Transform {
+                transform: vec![
+                    1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+                ],
+            }),
+        };
+        let g = LaserGeometry::new(&calibration, 2).unwrap();
+        let range = Image {
+            rows: 2,
+            cols: 1,
+            channels: 4,
+            data: vec![10.0, 1.0, 0.0, 0.0, 10.0, 1.0, 0.0, 0.0],
+        };
+        let pose = Image {
+            rows: 2,
+            cols: 1,
+            channels: 6,
+            data: vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0],
+        };
+        let got = points(&range, &g, Some(&pose), Some(&Isometry3::identity())).unwrap();
+        assert_eq!(got.len(), 2);
+        let close = |p: [f32; 3], q: [f32; 3]| p.iter().zip(q).all(|(a, b)| (a - b).abs() < 1e-5);
+        assert!(close(got[0].position, [10.0, 0.0, 0.0]), "{:?}", got[0]);
+        assert!(close(got[1].position, [10.0, 3.0, 0.0]), "{:?}", got[1]);
+    }
+
+    /// `MatrixFloat` as a writer that does not pack its values puts it on the wire.
+    #[derive(Clone, PartialEq, prost::Message)]
+    struct UnpackedMatrixFloat {
+        #[prost(float, repeated, packed = "false", tag = "1")]
+        data: Vec<f32>,
+        #[prost(message, optional, tag = "2")]
+        shape: Option<MatrixShape>,
+    }
+
+    #[test]
+    fn packed_and_unpacked_values_decode_as_prost_reads_them() {
+        let data = vec![1.5, -0.0, f32::MAX, f32::MIN_POSITIVE, 7.25, 1e-3];
+        let shape = Some(MatrixShape { dims: vec![1, 2, 3] });
+        let packed = MatrixFloat {
+            data: data.clone(),
+            shape: shape.clone(),
+        }
+        .encode_to_vec();
+        let unpacked = UnpackedMatrixFloat {
+            data: data.clone(),
+            shape: shape.clone(),
+        }
+        .encode_to_vec();
+        assert_ne!(packed, unpacked);
+        for wire in [&packed, &unpacked] {
+            let (got, got_shape) = decode_matrix_float(wire).unwrap();
+            assert_eq!(
+                got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                data.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+            assert_eq!(got_shape, shape);
+            assert_eq!(MatrixFloat::decode(&wire[..]).unwrap().data, got);
+        }
+        // A packed run split in two (the wire allows it) is one list of values.
+        let mut split = MatrixFloat {
+            data: data[..2].to_vec(),
+            shape: None,
+        }
+        .encode_to_vec();
+        split.extend(
+            MatrixFloat {
+                data: data[2..].to_vec(),
+                shape: shape.clone(),
+            }
+            .encode_to_vec(),
+        );
+        assert_eq!(decode_matrix_float(&split).unwrap(), (data.clone(), shape));
+        // A field running past the end and a packed run of 5 bytes are errors, not panics.
+        assert!(decode_matrix_float(&packed[..packed.len() - 3]).is_err());
+        assert!(decode_matrix_float(&[0x0a, 5, 0, 0, 0, 0, 0])
+            .unwrap_err()
+            .contains("5 bytes"));
     }
 
     #[test]
