@@ -621,6 +621,11 @@ fn points_match_an_independent_numpy_conversion_of_the_same_records() {
             );
             // (as f32: JSON's decimal of the float64 may come back an ulp off in float64.)
             assert_eq!(got.points.intensity[j], p[3] as f32, "frame {k} point {j}: intensity");
+            assert_eq!(
+                got.points.elongation.as_ref().unwrap()[j],
+                p[4] as f32,
+                "frame {k} point {j}: elongation"
+            );
         }
         eprintln!(
             "frame {k}: {} points, largest difference from numpy {worst:.2e} m",

@@ -65,6 +65,7 @@ pub fn downsample(frame: &mut Frame, config: &VoxelConfig) -> Result<usize> {
     merged.ring = p.ring.as_ref().map(|r| first.iter().map(|&i| r[i]).collect());
     merged.time = p.time.as_ref().map(|t| first.iter().map(|&i| t[i]).collect());
     merged.rgba = p.rgba.as_ref().map(|c| first.iter().map(|&i| c[i]).collect());
+    merged.elongation = p.elongation.as_ref().map(|e| first.iter().map(|&i| e[i]).collect());
     frame.merge_points(&group, merged);
     // Sparse voxels go after the merge: their input points are then written with label 0.
     let kept: Vec<bool> = counts.iter().map(|&c| c >= config.min_points.max(1)).collect();

@@ -32,6 +32,9 @@ pub struct PointCloud {
     pub time: Option<Vec<f32>>,
     /// Packed colour, 0xRRGGBBAA, when reported.
     pub rgba: Option<Vec<u32>>,
+    /// Pulse elongation (how much longer the return is than the pulse sent;
+    /// Waymo's LiDARs report it), when reported.
+    pub elongation: Option<Vec<f32>>,
 }
 
 impl PointCloud {
@@ -76,6 +79,7 @@ impl PointCloud {
             + self.ring.as_ref().map_or(0, |_| 2 * n)
             + self.time.as_ref().map_or(0, |_| 4 * n)
             + self.rgba.as_ref().map_or(0, |_| 4 * n)
+            + self.elongation.as_ref().map_or(0, |_| 4 * n)
     }
 }
 

@@ -16,6 +16,7 @@ impl PointCloud {
             ring: self.ring.as_deref().map(|c| retain(c, keep)),
             time: self.time.as_deref().map(|c| retain(c, keep)),
             rgba: self.rgba.as_deref().map(|c| retain(c, keep)),
+            elongation: self.elongation.as_deref().map(|c| retain(c, keep)),
         }
     }
 }

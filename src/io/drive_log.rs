@@ -48,7 +48,17 @@ pub struct DriveLogWriter {
     frames: u64,
 }
 
-fn cloud_fields(frame: &Frame) -> (Vec<PackedField>, usize) {
+/// Where the optional columns sit in a drive log's point record.
+#[derive(Default)]
+struct OptionalOffsets {
+    ring: Option<usize>,
+    time: Option<usize>,
+    elongation: Option<usize>,
+}
+
+/// The cloud's fields: x, y, z, intensity, then the optional columns the
+/// frame has, each on a 4-byte boundary; the record's step; the optional offsets.
+fn cloud_fields(frame: &Frame) -> (Vec<PackedField>, usize, OptionalOffsets) {
     let f = |name: &str, offset: usize, scalar: Scalar| PackedField {
         name: name.into(),
         offset,
@@ -61,16 +71,20 @@ fn cloud_fields(frame: &Frame) -> (Vec<PackedField>, usize) {
         f("z", 8, Scalar::F32),
         f("intensity", 12, Scalar::F32),
     ];
+    let p = &frame.points;
     let mut step = 16;
-    if frame.points.ring.is_some() {
-        fields.push(f("ring", 16, Scalar::U16));
-        step = 20;
-    }
-    if frame.points.time.is_some() {
-        fields.push(f("time", 20, Scalar::F32));
-        step = 24;
-    }
-    (fields, step)
+    let mut offsets = OptionalOffsets::default();
+    let mut add = |present: bool, name: &str, scalar: Scalar| {
+        present.then(|| {
+            fields.push(f(name, step, scalar));
+            step += 4;
+            step - 4
+        })
+    };
+    offsets.ring = add(p.ring.is_some(), "ring", Scalar::U16);
+    offsets.time = add(p.time.is_some(), "time", Scalar::F32);
+    offsets.elongation = add(p.elongation.is_some(), "elongation", Scalar::F32);
+    (fields, step, offsets)
 }
 
 impl DriveLogWriter {
@@ -94,7 +108,7 @@ impl DriveLogWriter {
 
     fn cloud_message(frame: &Frame) -> Vec<u8> {
         let p = &frame.points;
-        let (fields, step) = cloud_fields(frame);
+        let (fields, step, at) = cloud_fields(frame);
         let n = p.len();
         let w = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), step, n));
         ros::write_pointcloud2(w, frame.stamp_ns, &frame.frame_id, &fields, step, n, true, |data| {
@@ -103,11 +117,14 @@ impl DriveLogWriter {
                 d[4..8].copy_from_slice(&p.y[i].to_le_bytes());
                 d[8..12].copy_from_slice(&p.z[i].to_le_bytes());
                 d[12..16].copy_from_slice(&p.intensity[i].to_le_bytes());
-                if let Some(ring) = &p.ring {
-                    d[16..18].copy_from_slice(&ring[i].to_le_bytes());
+                if let (Some(ring), Some(o)) = (&p.ring, at.ring) {
+                    d[o..o + 2].copy_from_slice(&ring[i].to_le_bytes());
                 }
-                if let Some(time) = &p.time {
-                    d[20..24].copy_from_slice(&time[i].to_le_bytes());
+                if let (Some(time), Some(o)) = (&p.time, at.time) {
+                    d[o..o + 4].copy_from_slice(&time[i].to_le_bytes());
+                }
+                if let (Some(elongation), Some(o)) = (&p.elongation, at.elongation) {
+                    d[o..o + 4].copy_from_slice(&elongation[i].to_le_bytes());
                 }
             }
         })

@@ -241,6 +241,9 @@ impl Packed<'_> {
                 bits.into_iter().map(|v| v.rotate_left(8)).collect() // ARGB -> RGBA
             }
         });
+        cloud.elongation = self
+            .field(&["elongation"])
+            .map(|f| self.column_f64(f).into_iter().map(|v| v as f32).collect());
         let mut labels: Vec<(String, Vec<u32>)> = label_fields
             .iter()
             .filter_map(|name| self.field(&[name]).map(|f| (name.to_string(), self.column_u32(f))))
@@ -267,6 +270,9 @@ impl Packed<'_> {
             keep(&mut cloud.intensity);
             if let Some(t) = cloud.time.as_mut() {
                 keep(t);
+            }
+            if let Some(e) = cloud.elongation.as_mut() {
+                keep(e);
             }
             if let Some(r) = cloud.ring.as_mut() {
                 *r = kept.iter().map(|&i| r[i as usize]).collect();

@@ -60,7 +60,7 @@ def inclinations(calibration, rows):
 
 
 def image_points(image, calibration, pixel_pose, frame_pose):
-    """[n, 4] points (x, y, z, intensity) and [n] rows of pixels with a positive range."""
+    """[n, 5] points (x, y, z, intensity, elongation) and [n] rows of pixels with a positive range."""
     rows, cols, _ = image.shape
     rot, trans = rigid(calibration.extrinsic.transform)
     az_correction = np.arctan2(rot[1, 0], rot[0, 0])
@@ -81,7 +81,7 @@ def image_points(image, calibration, pixel_pose, frame_pose):
         f_rot, f_trans = frame_pose
         xyz = (xyz - f_trans) @ f_rot  # the inverse of the frame's pose: Rᵀ (x − t)
     keep = r > 0
-    out = np.concatenate([xyz[keep], image[..., 1][keep][:, None].astype(np.float64)], axis=1)
+    out = np.concatenate([xyz[keep], image[..., 1:3][keep].astype(np.float64)], axis=1)
     row_of = np.broadcast_to(np.arange(rows)[:, None], (rows, cols))[keep]
     return out, row_of
 

@@ -8,7 +8,8 @@
 //! labels where the frame has them (the v1.4 segmentation labels of the top
 //! LiDAR; the other points unlabelled), weak labels sampled from those, and
 //! the vehicle's pose. Each point's `ring` says where it came from:
-//! `row + 256 × (2 × (lidar − 1) + return − 1)`, lidar 1 TOP … 5 REAR, return 1 or 2.
+//! `row + 256 × (2 × (lidar − 1) + return − 1)`, lidar 1 TOP … 5 REAR, return 1 or 2;
+//! its `elongation` is the pulse elongation as recorded.
 
 pub mod proto;
 pub mod range_image;
@@ -187,6 +188,7 @@ pub fn to_frame(msg: &proto::Frame, seq: u64, options: &WaymoOptions, classes: &
     let n: usize = decoded.iter().map(|d| d.points.len()).sum();
     let mut cloud = PointCloud::with_capacity(n);
     let mut ring = Vec::with_capacity(n);
+    let mut elongation = Vec::with_capacity(n);
     let any_labels = decoded.iter().any(|d| d.labels.is_some());
     let (mut semantic, mut instance) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for d in &decoded {
@@ -194,6 +196,7 @@ pub fn to_frame(msg: &proto::Frame, seq: u64, options: &WaymoOptions, classes: &
         for p in &d.points {
             cloud.push(p.position[0], p.position[1], p.position[2], p.intensity);
             ring.push(source + p.row);
+            elongation.push(p.elongation);
             let (inst, class) = match &d.labels {
                 Some(l) if !p.in_no_label_zone => (
                     l.at(p.row as usize, p.col as usize, 0),
@@ -206,6 +209,7 @@ pub fn to_frame(msg: &proto::Frame, seq: u64, options: &WaymoOptions, classes: &
         }
     }
     cloud.ring = Some(ring);
+    cloud.elongation = Some(elongation);
     let mut frame = Frame::new(seq, stamp_ns, "vehicle", cloud);
     frame.topic = "/waymo/lidar/pointcloud".into();
     frame.ecosystem = Ecosystem::Ros2;

@@ -6,8 +6,6 @@
 //! (the sweep takes 0.1 s while the car moves) and back into the vehicle frame
 //! of the frame's time.
 
-use std::io::Read;
-
 use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use prost::Message;
 use rayon::prelude::*;
@@ -39,19 +37,38 @@ impl<T: Copy> Image<T> {
     }
 }
 
+/// Inflate a zlib stream, refusing to grow past [`INFLATED_LIMIT`].
 fn inflate(bytes: &[u8], what: &str) -> Result<Vec<u8>> {
-    // Range images deflate about 3:1; sizing for that spares the regrowth copies.
-    let mut out = Vec::with_capacity((bytes.len() * 4).min(INFLATED_LIMIT as usize));
-    flate2::read::ZlibDecoder::new(bytes)
-        .take(INFLATED_LIMIT + 1)
-        .read_to_end(&mut out)
-        .map_err(|e| Error::Decode(format!("{what}: not a zlib stream ({e})")))?;
-    if out.len() as u64 > INFLATED_LIMIT {
-        return Err(Error::Decode(format!(
-            "{what}: inflates to more than {INFLATED_LIMIT} bytes"
-        )));
+    let mut z = zlib_rs::Inflate::new(true, 15);
+    // Range images deflate about 3:1; sizing for that spares most regrowth copies.
+    let mut out: Vec<u8> = Vec::with_capacity((bytes.len() * 4).clamp(64, INFLATED_LIMIT as usize));
+    loop {
+        if out.len() == out.capacity() {
+            if out.len() as u64 >= INFLATED_LIMIT {
+                return Err(Error::Decode(format!(
+                    "{what}: inflates to more than {INFLATED_LIMIT} bytes"
+                )));
+            }
+            out.reserve(out.len().min(INFLATED_LIMIT as usize - out.len()));
+        }
+        let (read, wrote) = (z.total_in(), z.total_out());
+        let status = z
+            .decompress_uninit(
+                &bytes[read as usize..],
+                out.spare_capacity_mut(),
+                zlib_rs::InflateFlush::NoFlush,
+            )
+            .map_err(|e| Error::Decode(format!("{what}: not a zlib stream ({})", e.as_str())))?;
+        // SAFETY: the inflater initialised the `total_out` growth it reports, within the spare capacity.
+        unsafe { out.set_len(out.len() + (z.total_out() - wrote) as usize) };
+        match status {
+            zlib_rs::Status::StreamEnd => return Ok(out),
+            _ if z.total_in() == read && z.total_out() == wrote && out.len() < out.capacity() => {
+                return Err(Error::Decode(format!("{what}: not a zlib stream (it ends early)")));
+            }
+            _ => {}
+        }
     }
-    Ok(out)
 }
 
 fn shape_of(shape: Option<&MatrixShape>, len: usize, channels: usize, what: &str) -> Result<(usize, usize)> {
@@ -588,7 +605,13 @@ mod tests {
         };
         let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
         std::io::Write::write_all(&mut z, &m.encode_to_vec()).unwrap();
-        let e = float_image(&z.finish().unwrap(), 4, "ri").unwrap_err().to_string();
+        let stream = z.finish().unwrap();
+        let e = float_image(&stream, 4, "ri").unwrap_err().to_string();
         assert!(e.contains("holds 24 values, the data 10"), "{e}");
+        // A stream cut short is an error, at any length.
+        for cut in 0..stream.len() {
+            let e = float_image(&stream[..cut], 4, "ri").unwrap_err().to_string();
+            assert!(e.contains("ri: not a zlib stream"), "cut at {cut}: {e}");
+        }
     }
 }

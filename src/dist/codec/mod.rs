@@ -218,6 +218,7 @@ pub fn encode(frame: &Frame, ticket: u64, options: EncodeOptions) -> Vec<u8> {
             ring: p.ring.as_deref().map(column_bytes),
             time: p.time.as_deref().map(column_bytes),
             rgba: p.rgba.as_deref().map(column_bytes),
+            elongation: p.elongation.as_deref().map(column_bytes),
         }),
         layout: Some(Layout {
             input_points: frame.layout.input_points as u32,
@@ -310,6 +311,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
         ring: p.ring.map(|b| column("points.ring", &b, n)).transpose()?,
         time: p.time.map(|b| column("points.time", &b, n)).transpose()?,
         rgba: p.rgba.map(|b| column("points.rgba", &b, n)).transpose()?,
+        elongation: p.elongation.map(|b| column("points.elongation", &b, n)).transpose()?,
     };
     let count = points.len();
     let layout = match msg.layout {
@@ -519,6 +521,7 @@ mod tests {
         points.ring = Some(vec![0, 1, 2, 3, 65535]);
         points.time = Some(vec![0.0, 1e-3, 2e-3, 3e-3, f32::MAX]);
         points.rgba = Some(vec![0xff0000ff, 1, 2, 3, u32::MAX]);
+        points.elongation = Some(vec![0.0, 0.25, 1.5, f32::MIN_POSITIVE, 7.0]);
         let b = Box3 {
             center: [1.0, 2.0, 3.0],
             size: [4.0, 2.0, 1.5],

@@ -77,6 +77,9 @@ pub struct Points {
     /// Colour 0xRRGGBBAA, u32 LE.
     #[prost(bytes = "vec", optional, tag = "7")]
     pub rgba: Option<Vec<u8>>,
+    /// Pulse elongation, f32 LE.
+    #[prost(bytes = "vec", optional, tag = "8")]
+    pub elongation: Option<Vec<u8>>,
 }
 
 /// [`InputLayout`] on the wire.
