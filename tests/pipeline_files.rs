@@ -334,3 +334,28 @@ fn the_zenoh_table_is_set_once_and_a_single_value_is_a_list_of_one() {
         .to_string();
     assert_located(&message, 2, "zenoh.connect");
 }
+
+#[test]
+fn bench_pipeline_runs_every_stage_of_the_shipped_replay_on_a_simulated_drive() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lidarflow"))
+        .args(["bench", "pipeline", "--frames", "2"])
+        .current_dir(common::root())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("simulated HDL-64 drive (seed 300"), "{text}");
+    assert!(text.contains(": 2 frames in "), "{text}");
+    // Every stage of replay.toml saw both frames.
+    for node in [
+        "source", "geometry", "expand", "merge", "segment", "detect", "sink", "rerun",
+    ] {
+        let row = text
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(node))
+            .unwrap_or_else(|| panic!("no row for {node}: {text}"));
+        let counts: Vec<&str> = row.split_whitespace().skip(2).take(2).collect();
+        let expect = if node == "source" { ["0", "2"] } else { ["2", "2"] };
+        assert_eq!(counts, expect, "{row}");
+    }
+}

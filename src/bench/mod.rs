@@ -7,6 +7,7 @@ pub mod distributed;
 pub mod expand;
 pub mod mcap;
 pub mod merge;
+pub mod pipeline;
 pub mod runtime;
 pub mod segment;
 pub mod sim;

@@ -227,6 +227,24 @@ enum BenchCommand {
         #[arg(long, value_name = "FILE")]
         kitti: Vec<PathBuf>,
     },
+    /// A whole pipeline file (every stage of `pipelines/replay.toml` by
+    /// default): frames/s on a simulated HDL-64 drive (or the logs given) and
+    /// on KITTI sweeps, the per-stage table and the cores kept busy, against
+    /// the sensor's 10 Hz.
+    Pipeline {
+        /// Drive logs to run it on (default: a simulated HDL-64 drive, seed 300).
+        #[arg(value_name = "LOG.mcap")]
+        logs: Vec<PathBuf>,
+        /// The pipeline file: `source` reads an MCAP log, `sink` writes one.
+        #[arg(long, default_value = "pipelines/replay.toml")]
+        pipeline: PathBuf,
+        /// Frames of the simulated drive and of the KITTI drive.
+        #[arg(long, default_value_t = 40)]
+        frames: u64,
+        /// KITTI velodyne .bin sweeps, in turn, as a drive of `--frames` frames.
+        #[arg(long, value_name = "FILE")]
+        kitti: Vec<PathBuf>,
+    },
     /// `convert waymo`: frames per second on simulated full-size frames (five
     /// LiDARs, ~180k points), against the sensor's 10 Hz.
     Waymo {
@@ -498,6 +516,21 @@ fn execute(command: Command) -> Result<ExitCode> {
             }
             BenchCommand::Expand { frames, labels, grid } => {
                 print!("{}", bench::expand::run(frames.max(1), labels, grid)?);
+                Ok(ExitCode::SUCCESS)
+            }
+            BenchCommand::Pipeline {
+                logs,
+                pipeline,
+                frames,
+                kitti,
+            } => {
+                let b = bench::pipeline::PipelineBench {
+                    pipeline,
+                    logs,
+                    frames: frames.max(1),
+                    kitti,
+                };
+                print!("{}", bench::pipeline::run(&b)?);
                 Ok(ExitCode::SUCCESS)
             }
             BenchCommand::Waymo { frames } => {

@@ -424,14 +424,20 @@ impl Octree {
                 let (dx, dy, dz) = (xs[i] - q[0], ys[i] - q[1], zs[i] - q[2]);
                 d2[i - c0] = dx * dx + dy * dy + dz * dz;
             }
-            let mut bound = best.worst_d2();
-            for i in c0..c1 {
-                if d2[i - c0] <= bound {
-                    let k = key(d2[i - c0], self.order[s + i]);
-                    if k < best.worst_key() {
-                        best.insert(k, (s + i) as u32);
-                        bound = best.worst_d2();
-                    }
+            // Which points beat the bound, as a bit mask built without branches
+            // (compares the compiler vectorises); only those are visited.
+            let bound = best.worst_d2();
+            let mut beat = 0u64;
+            for (j, &d) in d2[..c1 - c0].iter().enumerate() {
+                beat |= ((d <= bound) as u64) << j;
+            }
+            while beat != 0 {
+                let j = beat.trailing_zeros() as usize;
+                beat &= beat - 1;
+                // The bound tightens as candidates go in: test against the current one.
+                let k = key(d2[j], self.order[s + c0 + j]);
+                if k < best.worst_key() {
+                    best.insert(k, (s + c0 + j) as u32);
                 }
             }
         }
