@@ -1,5 +1,7 @@
 //! The geometric front end on real KITTI sweeps, 1 and 2 threads, with the
-//! `kiddo` k-d tree measured in the same run on the same frame.
+//! `kiddo` k-d tree measured in the same run on the same frame, and
+//! nanoflann's 16-NN (`benches/peers/nanoflann_knn.cpp`, built with the
+//! system's C++ compiler) where Debian's `libnanoflann-dev` is installed.
 //!
 //! `cargo bench --bench geometry -- ../shared/data/kitti/000000.bin [more.bin]`
 //! (without arguments it uses ../shared/data/kitti/*.bin when present).
@@ -49,6 +51,38 @@ fn frames() -> Vec<PathBuf> {
     found
 }
 
+/// nanoflann's build and 16-NN of every point (1 and 2 threads), ms, or why it did not run.
+fn nanoflann_peer(sweep: &std::path::Path) -> Result<(f64, [f64; 2]), String> {
+    if !std::path::Path::new("/usr/include/nanoflann.hpp").exists() {
+        return Err("no /usr/include/nanoflann.hpp (apt install libnanoflann-dev)".into());
+    }
+    let source = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("benches/peers/nanoflann_knn.cpp");
+    let exe = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("nanoflann_knn");
+    // -O3 without -march, as our own build targets plain x86-64.
+    let built = std::process::Command::new("c++")
+        .args(["-O3", "-std=c++17", "-pthread", "-o"])
+        .arg(&exe)
+        .arg(&source)
+        .status()
+        .map_err(|e| format!("cannot run c++: {e}"))?;
+    if !built.success() {
+        return Err(format!("c++ could not build {}", source.display()));
+    }
+    let out = std::process::Command::new(&exe)
+        .arg(sweep)
+        .args(["16", &RUNS.to_string()])
+        .output()
+        .map_err(|e| format!("cannot run {}: {e}", exe.display()))?;
+    if !out.status.success() {
+        return Err(String::from_utf8_lossy(&out.stderr).into_owned());
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| format!("unreadable output: {e}"))?;
+    match (v["build_ms"].as_f64(), v["knn_ms"][0].as_f64(), v["knn_ms"][1].as_f64()) {
+        (Some(build), Some(one), Some(two)) => Ok((build, [one, two])),
+        _ => Err(format!("unexpected output {v}")),
+    }
+}
+
 fn main() {
     let frames = frames();
     if frames.is_empty() {
@@ -70,6 +104,7 @@ fn main() {
                 rows.push((name.to_string(), a));
             }
         };
+        let mut octree_knn = [f64::NAN; 2];
         for (t, threads) in [1usize, 2].into_iter().enumerate() {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
@@ -133,8 +168,9 @@ fn main() {
                 put("octree build", t, build);
                 put("kiddo build", t, kd_build);
                 put("16-NN graph, octree", t, knn);
+                octree_knn[t] = knn;
                 put("16-NN graph, kiddo (peer)", t, kd_knn);
-                put("  ratio octree / kiddo (goal <= 0.6)", t, knn / kd_knn);
+                put("  ratio octree / kiddo (goal <= 0.29, half nanoflann)", t, knn / kd_knn);
                 put("radius 0.5 m of every point, octree", t, radius);
                 put("radius 0.5 m of every point, kiddo", t, kd_radius);
                 put("normals + curvature from the graph", t, normals);
@@ -163,8 +199,18 @@ fn main() {
                         ExpandConfig::OUTDOOR,
                     ));
                 });
-                put("tree + graph + normals + expansion (goal < 80)", t, front);
+                put("tree + graph + normals + expansion (goal < 60 with merge)", t, front);
             });
+        }
+        match nanoflann_peer(&path) {
+            Ok((build, knn)) => {
+                for t in 0..2 {
+                    put("nanoflann build (peer, one thread)", t, build);
+                    put("16-NN graph, nanoflann 1.4 (peer)", t, knn[t]);
+                    put("  ratio octree / nanoflann (goal <= 0.5)", t, octree_knn[t] / knn[t]);
+                }
+            }
+            Err(why) => println!("nanoflann peer not run: {why}"),
         }
         for (name, v) in rows {
             println!("{:<44} {:>10.2} {:>10.2}", name, v[0], v[1]);

@@ -5,7 +5,9 @@
 //! (rule 3, k-NN).
 //!
 //! Points are reordered so each octant is a contiguous range; leaves hold up
-//! to `bucket` points, stored as columns so leaf scans vectorise. Ties are
+//! to `bucket` points, stored as columns so leaf scans vectorise. The k-NN
+//! graph of every point runs leaf by leaf: a leaf's queries share one list of
+//! candidate leaves and each prunes it with its own bound. Ties are
 //! broken by the point's original index, so results equal a brute-force
 //! search exactly.
 
@@ -42,8 +44,6 @@ pub struct Octree {
     zs: Vec<f32>,
     order: Vec<u32>,
     nodes: Vec<Node>,
-    /// The leaf holding each tree position.
-    leaf_of: Vec<u32>,
 }
 
 /// Squared distance, computed the same way everywhere (and by the brute-force oracle).
@@ -197,6 +197,11 @@ unsafe impl<T> Sync for Rows<T> {}
 
 const MAX_DEPTH: u32 = 24;
 
+/// The most points a leaf's queries take their first candidates from (the
+/// leaf, or its smallest ancestor with k points); beyond, the leaf searches
+/// query by query (a query's cost would grow with it).
+const MAX_SEEDS: usize = 512;
+
 /// The tree while it is being built: points as rows, partitioned in place.
 struct Builder {
     points: Vec<[f32; 3]>,
@@ -312,17 +317,12 @@ impl Octree {
         });
         let mut scratch = (vec![[0.0f32; 3]; n], vec![0u32; n]);
         b.split(0, bucket.max(1), 0, &mut scratch);
-        let mut leaf_of = vec![0u32; n];
-        for (i, node) in b.nodes.iter().enumerate().filter(|(_, nd)| nd.children == 0) {
-            leaf_of[node.start as usize..node.end as usize].fill(i as u32);
-        }
         Octree {
             xs: b.points.iter().map(|p| p[0]).collect(),
             ys: b.points.iter().map(|p| p[1]).collect(),
             zs: b.points.iter().map(|p| p[2]).collect(),
             order: b.order,
             nodes: b.nodes,
-            leaf_of,
         }
     }
 
@@ -525,10 +525,14 @@ impl Octree {
         }
     }
 
-    /// The k-NN graph of the tree's own points, rows in original order. Queries
-    /// run in tree order on rayon, each starting from its own leaf (bottom-up,
-    /// with the pruning rules) and warm-started with its predecessor's
-    /// neighbours, which are near in space and give a tight ball at once.
+    /// The k-NN graph of the tree's own points, rows in original order.
+    ///
+    /// All points' neighbours are wanted at once, so the search runs leaf by
+    /// leaf ([`Octree::knn_of_leaf`]): a leaf's queries share one candidate
+    /// list of leaves, and each query prunes that list with its own bound as
+    /// it tightens. Leaves the batch does not suit (fewer points than `k`,
+    /// or all one point) search query by query, bottom-up from their leaf and
+    /// warm-started with the previous query's neighbours.
     pub fn knn_graph(&self, k: usize) -> KnnGraph {
         let n = self.len();
         let k = k.min(n);
@@ -537,33 +541,282 @@ impl Octree {
         if k == 0 {
             return KnnGraph { k, indices, sq_dists };
         }
-        let (ip, dp) = (Rows(indices.as_mut_ptr()), Rows(sq_dists.as_mut_ptr()));
-        (0..n).into_par_iter().with_min_len(256).for_each_init(
-            || (KBest::new(k), Vec::with_capacity(k)),
-            |(best, warm): &mut (KBest, Vec<u32>), t| {
-                let (ip, dp) = (ip, dp);
-                let q = self.point(t);
-                best.scale = self.scale_of(q);
-                best.warm_start(
-                    warm.iter()
-                        .map(|&p| (key(dist2(self.point(p as usize), q), self.order[p as usize]), p)),
-                    k,
-                );
-                self.knn_up(self.leaf_of[t] as usize, q, best);
-                warm.clear();
-                warm.extend_from_slice(&best.pos[..best.len]);
-                let row = self.order[t] as usize * k;
-                // SAFETY: `order` is a permutation, so each row is written by exactly one query,
-                // and the buffers outlive the parallel loop.
-                unsafe {
-                    for (j, (i, d)) in best.indices().zip(best.sq_dists()).enumerate() {
-                        *ip.0.add(row + j) = i;
-                        *dp.0.add(row + j) = d;
-                    }
+        let bounds = self.leaf_bounds();
+        let leaves: Vec<u32> = (0..self.nodes.len() as u32)
+            .filter(|&i| {
+                self.nodes[i as usize].children == 0 && self.nodes[i as usize].end > self.nodes[i as usize].start
+            })
+            .collect();
+        let rows = Rows2 {
+            indices: Rows(indices.as_mut_ptr()),
+            sq_dists: Rows(sq_dists.as_mut_ptr()),
+            k,
+        };
+        leaves.par_iter().for_each_init(
+            || LeafSearch::new(k),
+            |search, &leaf| {
+                let rows = &rows;
+                // The leaf's points and, for a leaf of fewer than k, its smallest
+                // ancestor's that has k: every query's first k candidates.
+                let mut seed = leaf as usize;
+                while seed != 0 && ((self.nodes[seed].end - self.nodes[seed].start) as usize) < k {
+                    seed = self.nodes[seed].parent as usize;
+                }
+                let seeds = (self.nodes[seed].end - self.nodes[seed].start) as usize;
+                if self.nodes[leaf as usize].uniform || seeds > MAX_SEEDS {
+                    self.knn_of_leaf_query_by_query(leaf as usize, k, search, rows);
+                } else {
+                    self.knn_of_leaf(leaf as usize, seed, k, &bounds, search, rows);
                 }
             },
         );
         KnnGraph { k, indices, sq_dists }
+    }
+
+    /// The tight bounds (lowest, highest corner) of each leaf's points, by node index.
+    fn leaf_bounds(&self) -> Vec<([f32; 3], [f32; 3])> {
+        self.nodes
+            .par_iter()
+            .map(|n| {
+                let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+                if n.children == 0 {
+                    for i in n.start as usize..n.end as usize {
+                        let p = self.point(i);
+                        for a in 0..3 {
+                            lo[a] = lo[a].min(p[a]);
+                            hi[a] = hi[a].max(p[a]);
+                        }
+                    }
+                }
+                (lo, hi)
+            })
+            .collect()
+    }
+
+    /// The neighbours of leaf `leaf`'s points, all at once. Each query's k
+    /// nearest among the points of `seed` (the leaf, or its smallest ancestor
+    /// holding k points; a selection, no insertions) bound its search; the
+    /// largest of those bounds gathers the leaf's candidate leaves once,
+    /// nearest first; each query then scans only the candidates its own,
+    /// tightening bound still reaches.
+    fn knn_of_leaf(
+        &self,
+        leaf: usize,
+        seed: usize,
+        k: usize,
+        bounds: &[([f32; 3], [f32; 3])],
+        s: &mut LeafSearch,
+        rows: &Rows2,
+    ) {
+        let node = &self.nodes[leaf];
+        let (start, end) = (node.start as usize, node.end as usize);
+        let m = end - start;
+        s.keys.clear();
+        s.keys.resize(m * k, u64::MAX);
+        s.reach.clear();
+        // 1. Among the seed's points.
+        let (xs, ys, zs) = (&self.xs[start..end], &self.ys[start..end], &self.zs[start..end]);
+        let seed_range = self.nodes[seed].start as usize..self.nodes[seed].end as usize;
+        let (sx, sy, sz) = (
+            &self.xs[seed_range.clone()],
+            &self.ys[seed_range.clone()],
+            &self.zs[seed_range.clone()],
+        );
+        let seed_order = &self.order[seed_range.clone()];
+        let mut widest = 0f32;
+        for qi in 0..m {
+            let q = [xs[qi], ys[qi], zs[qi]];
+            s.own.clear();
+            s.own.extend((0..sx.len()).map(|j| {
+                let (dx, dy, dz) = (sx[j] - q[0], sy[j] - q[1], sz[j] - q[2]);
+                key(dx * dx + dy * dy + dz * dz, seed_order[j])
+            }));
+            if sx.len() > k {
+                s.own.select_nth_unstable(k - 1);
+            }
+            let best = &mut s.keys[qi * k..(qi + 1) * k];
+            best.copy_from_slice(&s.own[..k]);
+            best.sort_unstable();
+            let r = reach(d2_of(best[k - 1]).sqrt(), self.scale_of(q));
+            s.reach.push(r);
+            widest = widest.max(r);
+        }
+        // 2. The candidate leaves: every leaf within the widest reach of this leaf's points, nearest first.
+        let (lo, hi) = bounds[leaf];
+        let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0];
+        s.candidates.clear();
+        s.stack.clear();
+        s.stack.push(0);
+        while let Some(i) = s.stack.pop() {
+            let n = &self.nodes[i as usize];
+            let gap2 = (0..3)
+                .map(|a| {
+                    let g = (n.center[a] - n.extent - hi[a])
+                        .max(lo[a] - n.center[a] - n.extent)
+                        .max(0.0);
+                    g * g
+                })
+                .sum::<f32>();
+            if gap2 > widest * widest || n.end == n.start || i as usize == seed {
+                continue;
+            }
+            if n.children > 0 {
+                s.stack.extend(n.first_child..n.first_child + n.children as u32);
+            } else {
+                let (clo, chi) = bounds[i as usize];
+                let d2 = box_dist2(centre, clo, chi);
+                s.candidates.push((d2, i));
+            }
+        }
+        s.candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        // 3. Each query scans the candidates its own bound reaches.
+        for qi in 0..m {
+            let q = [xs[qi], ys[qi], zs[qi]];
+            let scale = self.scale_of(q);
+            let best = &mut s.keys[qi * k..(qi + 1) * k];
+            let mut r = s.reach[qi];
+            for &(_, c) in &s.candidates {
+                let (clo, chi) = bounds[c as usize];
+                if box_dist2(q, clo, chi) > r * r {
+                    continue;
+                }
+                let c = &self.nodes[c as usize];
+                if self.scan_into(c.start as usize..c.end as usize, q, best) {
+                    r = reach(d2_of(best[k - 1]).sqrt(), scale);
+                }
+            }
+            // SAFETY: `order` is a permutation, so each row is written by exactly one query,
+            // and the buffers outlive the parallel loop.
+            unsafe { rows.write(self.order[start + qi] as usize, best) };
+        }
+    }
+
+    /// Scan the tree positions `range` (none of them in `best` yet) for `q`
+    /// into `best` (full, sorted keys); whether it changed.
+    #[inline(always)]
+    fn scan_into(&self, range: std::ops::Range<usize>, q: [f32; 3], best: &mut [u64]) -> bool {
+        let (s, e) = (range.start, range.end);
+        let k = best.len();
+        let (xs, ys, zs) = (&self.xs[s..e], &self.ys[s..e], &self.zs[s..e]);
+        let mut d2 = [0f32; 64];
+        let mut changed = false;
+        for chunk in 0..xs.len().div_ceil(64) {
+            let (c0, c1) = (chunk * 64, ((chunk + 1) * 64).min(xs.len()));
+            for i in c0..c1 {
+                let (dx, dy, dz) = (xs[i] - q[0], ys[i] - q[1], zs[i] - q[2]);
+                d2[i - c0] = dx * dx + dy * dy + dz * dz;
+            }
+            let bound = d2_of(best[k - 1]);
+            let mut beat = 0u64;
+            for (j, &d) in d2[..c1 - c0].iter().enumerate() {
+                beat |= ((d <= bound) as u64) << j;
+            }
+            while beat != 0 {
+                let j = beat.trailing_zeros() as usize;
+                beat &= beat - 1;
+                let key = key(d2[j], self.order[s + c0 + j]);
+                if key < best[k - 1] {
+                    let mut at = k - 1;
+                    while at > 0 && best[at - 1] > key {
+                        at -= 1;
+                    }
+                    // Insert in order; the old worst falls off the end.
+                    best.copy_within(at..k - 1, at + 1);
+                    best[at] = key;
+                    changed = true;
+                }
+            }
+        }
+        changed
+    }
+
+    /// The neighbours of leaf `leaf`'s points one query at a time.
+    fn knn_of_leaf_query_by_query(&self, leaf: usize, k: usize, s: &mut LeafSearch, rows: &Rows2) {
+        let node = &self.nodes[leaf];
+        s.warm.clear();
+        for t in node.start as usize..node.end as usize {
+            let q = self.point(t);
+            let best = &mut s.best;
+            best.scale = self.scale_of(q);
+            best.warm_start(
+                s.warm
+                    .iter()
+                    .map(|&p| (key(dist2(self.point(p as usize), q), self.order[p as usize]), p)),
+                k,
+            );
+            self.knn_up(leaf, q, best);
+            s.warm.clear();
+            s.warm.extend_from_slice(&best.pos[..best.len]);
+            // SAFETY: as in `knn_of_leaf`.
+            unsafe { rows.write(self.order[t] as usize, &best.keys[..best.len]) };
+        }
+    }
+}
+
+/// The squared distance of a key.
+#[inline(always)]
+fn d2_of(key: u64) -> f32 {
+    f32::from_bits((key >> 32) as u32)
+}
+
+/// Squared distance from `q` to the box `lo`..`hi` (0 inside).
+#[inline(always)]
+fn box_dist2(q: [f32; 3], lo: [f32; 3], hi: [f32; 3]) -> f32 {
+    let mut d2 = 0.0;
+    for a in 0..3 {
+        let g = (lo[a] - q[a]).max(q[a] - hi[a]).max(0.0);
+        d2 += g * g;
+    }
+    d2
+}
+
+/// What one thread reuses from leaf to leaf.
+struct LeafSearch {
+    /// Per query of the leaf, its k best keys, sorted.
+    keys: Vec<u64>,
+    /// Per query, the pruning reach of its bound.
+    reach: Vec<f32>,
+    /// One query's keys to the leaf's own points.
+    own: Vec<u64>,
+    /// Candidate leaves: (squared distance from the leaf's centre, node).
+    candidates: Vec<(f32, u32)>,
+    stack: Vec<u32>,
+    /// The query-by-query search's set and warm start.
+    best: KBest,
+    warm: Vec<u32>,
+}
+
+impl LeafSearch {
+    fn new(k: usize) -> Self {
+        Self {
+            keys: Vec::new(),
+            reach: Vec::new(),
+            own: Vec::new(),
+            candidates: Vec::new(),
+            stack: Vec::new(),
+            best: KBest::new(k),
+            warm: Vec::with_capacity(k),
+        }
+    }
+}
+
+/// The graph's two row buffers, written by many threads, each row by one.
+struct Rows2 {
+    indices: Rows<u32>,
+    sq_dists: Rows<f32>,
+    k: usize,
+}
+
+impl Rows2 {
+    /// Write row `row` from sorted keys.
+    ///
+    /// # Safety
+    /// No other thread writes `row`, and the buffers outlive the call.
+    unsafe fn write(&self, row: usize, keys: &[u64]) {
+        for (j, &key) in keys.iter().enumerate().take(self.k) {
+            *self.indices.0.add(row * self.k + j) = key as u32;
+            *self.sq_dists.0.add(row * self.k + j) = d2_of(key);
+        }
     }
 }
 
@@ -623,6 +876,25 @@ mod tests {
             tree.knn(q, k, &mut best);
         }
         SCANNED.with(|c| c.get())
+    }
+
+    #[test]
+    fn every_way_a_leaf_is_searched_equals_brute_force() {
+        // Leaves of at most 8 points: with k = 4 a leaf seeds its own queries, with k = 40 its
+        // ancestor does, and with k = 700 no ancestor under MAX_SEEDS holds k (query by query).
+        let points = scattered(3_000);
+        let col = |a: usize| points.iter().map(|p| p[a]).collect::<Vec<_>>();
+        let tree = Octree::build(&col(0), &col(1), &col(2), 8);
+        for k in [4, 40, 700] {
+            let graph = tree.knn_graph(k);
+            for q in (0..points.len()).step_by(37) {
+                let want = brute_knn(&points, points[q], k);
+                let got: Vec<(f32, u32)> = (0..k)
+                    .map(|j| (graph.sq_dists[q * k + j], graph.indices[q * k + j]))
+                    .collect();
+                assert_eq!(got, want, "k = {k}, query {q}");
+            }
+        }
     }
 
     #[test]
