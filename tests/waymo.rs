@@ -24,6 +24,21 @@ fn read_back(path: &Path) -> Vec<Frame> {
     std::iter::from_fn(|| source.next_frame().unwrap()).collect()
 }
 
+/// What `tests/python/SCRIPT FILE` prints, as JSON.
+fn python_json(script: &str, file: &Path) -> serde_json::Value {
+    let out = std::process::Command::new("python3")
+        .arg(common::root().join("tests/python").join(script))
+        .arg(file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{script}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn bits(values: &[f64]) -> Vec<u64> {
     values.iter().map(|v| v.to_bits()).collect()
 }
@@ -36,13 +51,7 @@ fn the_real_validation_record_decodes_as_the_protobuf_package_reads_it() {
     if !common::python_imports("grpc_tools, google.protobuf", "grpcio-tools") {
         return;
     }
-    let out = std::process::Command::new("python3")
-        .arg(common::root().join("tests/python/read_waymo.py"))
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let want: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let want = python_json("read_waymo.py", &path);
     let want = want["records"].as_array().unwrap();
     let mut records = TfRecordReader::open(&path).unwrap();
     let mut n = 0;
@@ -589,13 +598,7 @@ fn points_match_an_independent_numpy_conversion_of_the_same_records() {
         3
     );
     let ours = read_back(&log);
-    let out = std::process::Command::new("python3")
-        .arg(common::root().join("tests/python/waymo_points.py"))
-        .arg(&segment)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let theirs: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let theirs = python_json("waymo_points.py", &segment);
     let theirs = theirs["frames"].as_array().unwrap();
     assert_eq!(ours.len(), theirs.len());
     for (k, (got, want)) in ours.iter().zip(theirs).enumerate() {

@@ -141,7 +141,7 @@ impl KBest {
     #[inline(always)]
     fn worst_d2(&self) -> f32 {
         if self.len == self.k {
-            f32::from_bits((self.keys[self.k - 1] >> 32) as u32)
+            d2_of(self.keys[self.k - 1])
         } else {
             f32::INFINITY
         }
@@ -185,15 +185,62 @@ impl KBest {
 
     /// Squared distances, nearest first.
     pub fn sq_dists(&self) -> impl Iterator<Item = f32> + '_ {
-        self.keys[..self.len].iter().map(|k| f32::from_bits((k >> 32) as u32))
+        self.keys[..self.len].iter().map(|&k| d2_of(k))
     }
 }
 
-/// A raw pointer that may cross threads: each thread writes rows no other touches.
-#[derive(Clone, Copy)]
-struct Rows<T>(*mut T);
-unsafe impl<T> Send for Rows<T> {}
-unsafe impl<T> Sync for Rows<T> {}
+/// What a leaf scan offers its points to: the k best so far.
+trait Candidates {
+    /// The bound as a squared distance (∞ until full).
+    fn bound(&self) -> f32;
+    /// Offer the point at tree position `pos`; it goes in if its key beats the bound.
+    fn offer(&mut self, key: u64, pos: usize);
+}
+
+impl Candidates for KBest {
+    #[inline(always)]
+    fn bound(&self) -> f32 {
+        self.worst_d2()
+    }
+
+    #[inline(always)]
+    fn offer(&mut self, key: u64, pos: usize) {
+        if key < self.worst_key() {
+            self.insert(key, pos as u32);
+        }
+    }
+}
+
+/// One query's k best keys in the leaf-by-leaf search: full, sorted, and
+/// never offered a point twice.
+struct SortedKeys<'a> {
+    keys: &'a mut [u64],
+    /// Whether a point went in (the bound tightened).
+    changed: bool,
+}
+
+impl Candidates for SortedKeys<'_> {
+    #[inline(always)]
+    fn bound(&self) -> f32 {
+        d2_of(self.keys[self.keys.len() - 1])
+    }
+
+    #[inline(always)]
+    fn offer(&mut self, key: u64, _pos: usize) {
+        let k = self.keys.len();
+        if key >= self.keys[k - 1] {
+            return;
+        }
+        let mut at = k - 1;
+        while at > 0 && self.keys[at - 1] > key {
+            at -= 1;
+        }
+        // Insert in order; the old worst falls off the end.
+        self.keys.copy_within(at..k - 1, at + 1);
+        self.keys[at] = key;
+        self.changed = true;
+    }
+}
 
 const MAX_DEPTH: u32 = 24;
 
@@ -415,18 +462,24 @@ impl Octree {
             return;
         }
         count_scanned(e - s);
-        let (xs, ys, zs) = (&self.xs[s..e], &self.ys[s..e], &self.zs[s..e]);
+        self.scan_range(s..e, q, best);
+    }
+
+    /// Offer the points at tree positions `range` to `best`: distances first,
+    /// in a loop the compiler vectorises; then the points under the bound,
+    /// marked in a bit mask built without branches, one by one.
+    #[inline(always)]
+    fn scan_range(&self, range: std::ops::Range<usize>, q: [f32; 3], best: &mut impl Candidates) {
+        let s = range.start;
+        let (xs, ys, zs) = (&self.xs[range.clone()], &self.ys[range.clone()], &self.zs[range]);
         let mut d2 = [0f32; 64];
         for chunk in 0..xs.len().div_ceil(64) {
             let (c0, c1) = (chunk * 64, ((chunk + 1) * 64).min(xs.len()));
-            // Distances first, in a loop the compiler vectorises; candidates after.
             for i in c0..c1 {
                 let (dx, dy, dz) = (xs[i] - q[0], ys[i] - q[1], zs[i] - q[2]);
                 d2[i - c0] = dx * dx + dy * dy + dz * dz;
             }
-            // Which points beat the bound, as a bit mask built without branches
-            // (compares the compiler vectorises); only those are visited.
-            let bound = best.worst_d2();
+            let bound = best.bound();
             let mut beat = 0u64;
             for (j, &d) in d2[..c1 - c0].iter().enumerate() {
                 beat |= ((d <= bound) as u64) << j;
@@ -434,11 +487,8 @@ impl Octree {
             while beat != 0 {
                 let j = beat.trailing_zeros() as usize;
                 beat &= beat - 1;
-                // The bound tightens as candidates go in: test against the current one.
-                let k = key(d2[j], self.order[s + c0 + j]);
-                if k < best.worst_key() {
-                    best.insert(k, (s + c0 + j) as u32);
-                }
+                // The bound tightens as candidates go in: `offer` tests against the current one.
+                best.offer(key(d2[j], self.order[s + c0 + j]), s + c0 + j);
             }
         }
     }
@@ -547,9 +597,9 @@ impl Octree {
                 self.nodes[i as usize].children == 0 && self.nodes[i as usize].end > self.nodes[i as usize].start
             })
             .collect();
-        let rows = Rows2 {
-            indices: Rows(indices.as_mut_ptr()),
-            sq_dists: Rows(sq_dists.as_mut_ptr()),
+        let rows = GraphRows {
+            indices: indices.as_mut_ptr(),
+            sq_dists: sq_dists.as_mut_ptr(),
             k,
         };
         leaves.par_iter().for_each_init(
@@ -606,7 +656,7 @@ impl Octree {
         k: usize,
         bounds: &[([f32; 3], [f32; 3])],
         s: &mut LeafSearch,
-        rows: &Rows2,
+        rows: &GraphRows,
     ) {
         let node = &self.nodes[leaf];
         let (start, end) = (node.start as usize, node.end as usize);
@@ -649,23 +699,15 @@ impl Octree {
         s.stack.push(0);
         while let Some(i) = s.stack.pop() {
             let n = &self.nodes[i as usize];
-            let gap2 = (0..3)
-                .map(|a| {
-                    let g = (n.center[a] - n.extent - hi[a])
-                        .max(lo[a] - n.center[a] - n.extent)
-                        .max(0.0);
-                    g * g
-                })
-                .sum::<f32>();
+            let octant = (n.center.map(|c| c - n.extent), n.center.map(|c| c + n.extent));
+            let gap2 = box_gap2((lo, hi), octant);
             if gap2 > widest * widest || n.end == n.start || i as usize == seed {
                 continue;
             }
             if n.children > 0 {
                 s.stack.extend(n.first_child..n.first_child + n.children as u32);
             } else {
-                let (clo, chi) = bounds[i as usize];
-                let d2 = box_dist2(centre, clo, chi);
-                s.candidates.push((d2, i));
+                s.candidates.push((box_dist2(centre, bounds[i as usize]), i));
             }
         }
         s.candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
@@ -676,12 +718,16 @@ impl Octree {
             let best = &mut s.keys[qi * k..(qi + 1) * k];
             let mut r = s.reach[qi];
             for &(_, c) in &s.candidates {
-                let (clo, chi) = bounds[c as usize];
-                if box_dist2(q, clo, chi) > r * r {
+                if box_dist2(q, bounds[c as usize]) > r * r {
                     continue;
                 }
                 let c = &self.nodes[c as usize];
-                if self.scan_into(c.start as usize..c.end as usize, q, best) {
+                let mut keys = SortedKeys {
+                    keys: best,
+                    changed: false,
+                };
+                self.scan_range(c.start as usize..c.end as usize, q, &mut keys);
+                if keys.changed {
                     r = reach(d2_of(best[k - 1]).sqrt(), scale);
                 }
             }
@@ -691,47 +737,8 @@ impl Octree {
         }
     }
 
-    /// Scan the tree positions `range` (none of them in `best` yet) for `q`
-    /// into `best` (full, sorted keys); whether it changed.
-    #[inline(always)]
-    fn scan_into(&self, range: std::ops::Range<usize>, q: [f32; 3], best: &mut [u64]) -> bool {
-        let (s, e) = (range.start, range.end);
-        let k = best.len();
-        let (xs, ys, zs) = (&self.xs[s..e], &self.ys[s..e], &self.zs[s..e]);
-        let mut d2 = [0f32; 64];
-        let mut changed = false;
-        for chunk in 0..xs.len().div_ceil(64) {
-            let (c0, c1) = (chunk * 64, ((chunk + 1) * 64).min(xs.len()));
-            for i in c0..c1 {
-                let (dx, dy, dz) = (xs[i] - q[0], ys[i] - q[1], zs[i] - q[2]);
-                d2[i - c0] = dx * dx + dy * dy + dz * dz;
-            }
-            let bound = d2_of(best[k - 1]);
-            let mut beat = 0u64;
-            for (j, &d) in d2[..c1 - c0].iter().enumerate() {
-                beat |= ((d <= bound) as u64) << j;
-            }
-            while beat != 0 {
-                let j = beat.trailing_zeros() as usize;
-                beat &= beat - 1;
-                let key = key(d2[j], self.order[s + c0 + j]);
-                if key < best[k - 1] {
-                    let mut at = k - 1;
-                    while at > 0 && best[at - 1] > key {
-                        at -= 1;
-                    }
-                    // Insert in order; the old worst falls off the end.
-                    best.copy_within(at..k - 1, at + 1);
-                    best[at] = key;
-                    changed = true;
-                }
-            }
-        }
-        changed
-    }
-
     /// The neighbours of leaf `leaf`'s points one query at a time.
-    fn knn_of_leaf_query_by_query(&self, leaf: usize, k: usize, s: &mut LeafSearch, rows: &Rows2) {
+    fn knn_of_leaf_query_by_query(&self, leaf: usize, k: usize, s: &mut LeafSearch, rows: &GraphRows) {
         let node = &self.nodes[leaf];
         s.warm.clear();
         for t in node.start as usize..node.end as usize {
@@ -759,15 +766,21 @@ fn d2_of(key: u64) -> f32 {
     f32::from_bits((key >> 32) as u32)
 }
 
-/// Squared distance from `q` to the box `lo`..`hi` (0 inside).
+/// Squared gap between two boxes given by (lowest, highest) corners (0 where they touch).
 #[inline(always)]
-fn box_dist2(q: [f32; 3], lo: [f32; 3], hi: [f32; 3]) -> f32 {
+fn box_gap2(a: ([f32; 3], [f32; 3]), b: ([f32; 3], [f32; 3])) -> f32 {
     let mut d2 = 0.0;
-    for a in 0..3 {
-        let g = (lo[a] - q[a]).max(q[a] - hi[a]).max(0.0);
+    for i in 0..3 {
+        let g = (b.0[i] - a.1[i]).max(a.0[i] - b.1[i]).max(0.0);
         d2 += g * g;
     }
     d2
+}
+
+/// Squared distance from `q` to a box (0 inside).
+#[inline(always)]
+fn box_dist2(q: [f32; 3], b: ([f32; 3], [f32; 3])) -> f32 {
+    box_gap2((q, q), b)
 }
 
 /// What one thread reuses from leaf to leaf.
@@ -801,21 +814,25 @@ impl LeafSearch {
 }
 
 /// The graph's two row buffers, written by many threads, each row by one.
-struct Rows2 {
-    indices: Rows<u32>,
-    sq_dists: Rows<f32>,
+struct GraphRows {
+    indices: *mut u32,
+    sq_dists: *mut f32,
     k: usize,
 }
 
-impl Rows2 {
+// SAFETY: threads write disjoint rows (see `write`).
+unsafe impl Send for GraphRows {}
+unsafe impl Sync for GraphRows {}
+
+impl GraphRows {
     /// Write row `row` from sorted keys.
     ///
     /// # Safety
     /// No other thread writes `row`, and the buffers outlive the call.
     unsafe fn write(&self, row: usize, keys: &[u64]) {
         for (j, &key) in keys.iter().enumerate().take(self.k) {
-            *self.indices.0.add(row * self.k + j) = key as u32;
-            *self.sq_dists.0.add(row * self.k + j) = d2_of(key);
+            *self.indices.add(row * self.k + j) = key as u32;
+            *self.sq_dists.add(row * self.k + j) = d2_of(key);
         }
     }
 }
