@@ -209,3 +209,67 @@ fn a_sample_that_does_not_decode_is_skipped_and_counted() {
     assert_eq!(source.failed, 1, "the bad one, counted in the metrics");
     assert_eq!(report.node("sink").unwrap().frames_in, 3);
 }
+
+#[test]
+fn the_sink_encodes_into_shared_memory_that_a_subscriber_on_this_host_reads_in_place() {
+    use zenoh::Wait;
+    let port = common::free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let subscriber_session =
+        lidarflow::io::zenoh_session::open_session("peer", &[], std::slice::from_ref(&endpoint), false).unwrap();
+    let (tx, rx) = crossbeam_channel::unbounded();
+    let _subscriber = subscriber_session
+        .declare_subscriber("lidarflow-test/shm/labels")
+        .callback(move |sample| {
+            let payload = sample.payload();
+            let points = lidarflow::io::cloud::CloudFormat::Ros2
+                .decode(&payload.to_bytes(), &["semantic"])
+                .map(|m| m.cloud.points.len());
+            let _ = tx.send((payload.as_shm().is_some(), points.ok()));
+        })
+        .wait()
+        .unwrap();
+    let text = format!(
+        "[[node]]\nid = \"source\"\nop = \"bench-source\"\nframes = 0\npoints = 20000\nrate_hz = 20.0\n\n\
+         [[node]]\nid = \"sink\"\nop = \"zenoh-sink\"\ninputs = [\"source\"]\nprefix = \"lidarflow-test/shm/\"\n\
+         encoding = \"ros2\"\nconnect = [\"{endpoint}\"]\n"
+    );
+    let pipeline = PipelineFile::parse(&text, "shm.toml")
+        .unwrap()
+        .build(&BuildContext::default())
+        .unwrap();
+    let mut received = Vec::new();
+    run_while(pipeline, || {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+        while received.len() < 5 && std::time::Instant::now() < deadline {
+            if let Ok(r) = rx.recv_timeout(std::time::Duration::from_millis(100)) {
+                received.push(r);
+            }
+        }
+    });
+    assert!(received.len() >= 5, "only {} labelled clouds arrived", received.len());
+    for (in_shared_memory, points) in received {
+        assert_eq!(points, Some(20000), "every point decodes from the borrowed buffer");
+        assert!(
+            in_shared_memory,
+            "the cloud came as a shared-memory buffer, not through the socket"
+        );
+    }
+    // What the sink hands Zenoh: a buffer of the session's pool, holding the same bytes a Vec would.
+    let mut cloud = lidarflow::PointCloud::default();
+    for i in 0..1000 {
+        cloud.push(i as f32 * 0.01, -1.0, 0.5, 0.25);
+    }
+    let frame = lidarflow::Frame::new(3, 42, "velo_link", cloud);
+    let pool = lidarflow::ops::shm_pool(&subscriber_session);
+    assert!(pool.is_some(), "shared memory is on in lidarflow's sessions");
+    let shared = lidarflow::ops::labelled_payload(&frame, true, pool.as_ref());
+    let plain = lidarflow::ops::labelled_payload(&frame, true, None);
+    assert!(shared.as_shm().is_some() && plain.as_shm().is_none());
+    let mut vec = Vec::new();
+    lidarflow::io::labelled::encode_labels(&frame, true, &mut vec);
+    assert_eq!(
+        (shared.to_bytes().as_ref(), plain.to_bytes().as_ref()),
+        (&vec[..], &vec[..])
+    );
+}

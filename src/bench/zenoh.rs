@@ -7,6 +7,7 @@
 
 use std::time::{Duration, Instant};
 
+use zenoh::bytes::ZBytes;
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
@@ -18,6 +19,7 @@ use lidarflow::io::cloud::CloudFormat;
 use lidarflow::io::labelled::encode_labels;
 use lidarflow::io::packed::LABELLED_POINT_STEP;
 use lidarflow::io::zenoh_session::open_session_shm;
+use lidarflow::ops::{labelled_payload, shm_pool};
 
 /// A peer session on loopback, listening on and/or connecting to `port`.
 fn session(listen: Option<u16>, connect: Option<u16>, shm: bool) -> Result<zenoh::Session> {
@@ -113,6 +115,12 @@ pub fn run(frame: Frame, runs: usize, shm: bool) -> Result<String> {
     let (raw50, raw99, _) = hop(&a, &b, "lidarflow-bench/raw", runs, &|| encoded.clone().into(), |d| {
         d.len()
     })?;
+    let decode_cloud = |d: &ZBytes| {
+        CloudFormat::Ros2
+            .decode(&d.to_bytes(), &["semantic"])
+            .map_or(0, |m| m.cloud.points.len())
+    };
+    // Encoded into a Vec the transport then copies into its shared memory (the sink before).
     let (full50, full99, points) = hop(
         &a,
         &b,
@@ -123,11 +131,20 @@ pub fn run(frame: Frame, runs: usize, shm: bool) -> Result<String> {
             encode_labels(&frame, true, &mut out);
             out.into()
         },
-        |d| {
-            CloudFormat::Ros2
-                .decode(&d.to_bytes(), &["semantic"])
-                .map_or(0, |m| m.cloud.points.len())
-        },
+        decode_cloud,
+    )?;
+    if points != n {
+        return Err(Error::msg(format!("decoded {points} points, sent {n}")));
+    }
+    // As the sink publishes: encoded straight into a buffer of the session's pool (a Vec without shared memory).
+    let pool = shm_pool(&a);
+    let (direct50, direct99, points) = hop(
+        &a,
+        &b,
+        "lidarflow-bench/cloud-direct",
+        runs,
+        &|| labelled_payload(&frame, true, pool.as_ref()),
+        decode_cloud,
     )?;
     if points != n {
         return Err(Error::msg(format!("decoded {points} points, sent {n}")));
@@ -162,6 +179,13 @@ pub fn run(frame: Frame, runs: usize, shm: bool) -> Result<String> {
         ),
         Err(why) => format!("peer, Python eclipse-zenoh: not run ({why})\n"),
     };
+    // Close both sessions (the pool's buffers first) while the process is whole: a session left to
+    // be torn down at exit can find Zenoh's statics already gone (a panic on a `net` thread).
+    let in_place_shm = pool.is_some();
+    drop(pool);
+    for s in [&a, &b] {
+        let _ = s.close().wait();
+    }
     let transport = if shm {
         format!(
             "large payloads through shared memory, a {} MiB pool",
@@ -176,14 +200,17 @@ pub fn run(frame: Frame, runs: usize, shm: bool) -> Result<String> {
          {:<48} {:>8.3} {:>8.3}\n\
          {:<48} {:>8.3} {:>8.3}\n\
          {:<48} {:>8.3} {:>8.3}\n\
+         {:<48} {:>8.3} {:>8.3}\n\
          {peer}\
-         encode + decode add {:.3} ms to the labelled cloud; goal: one hop under 1 ms\n",
+         encode + decode add {:.3} ms to the labelled cloud ({:.3} ms encoded in place); goal: one hop under 1 ms\n",
         bytes as f64 / 1e6,
         LABELLED_POINT_STEP,
         "", "p50 ms", "p99 ms",
         "payload only (a copy per message, no encoding)", raw50, raw99,
         "encode PointCloud2 + put + receive + decode", full50, full99,
+        format!("the same, encoded in place{}", if in_place_shm { " (shared memory)" } else { "" }), direct50, direct99,
         format!("edge frame, processed ({:.2} MB): encode..decode", edge_bytes as f64 / 1e6), edge50, edge99,
         full50 - raw50,
+        direct50 - raw50,
     ))
 }

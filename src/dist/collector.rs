@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::Receiver;
+use zenoh::bytes::ZBytes;
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
@@ -100,7 +101,8 @@ pub struct Collector {
     keys: Keys,
     options: CollectorOptions,
     ledger: Arc<Mutex<Ledger>>,
-    results: Receiver<Vec<u8>>,
+    /// Results as they came (held, not copied: decoded from their own buffers).
+    results: Receiver<ZBytes>,
     _declarations: (
         zenoh::pubsub::Subscriber<()>,
         zenoh::pubsub::Subscriber<()>,
@@ -137,7 +139,7 @@ impl Collector {
         let results_sub = session
             .declare_subscriber(keys.results())
             .callback(move |sample| {
-                let _ = tx.send(sample.payload().to_bytes().into_owned());
+                let _ = tx.send(sample.payload().clone());
             })
             .wait()
             .map_err(|e| declare_err(&keys.results(), e))?;
@@ -346,11 +348,11 @@ impl Source for Collector {
             }
             self.request_redos()?;
             match self.results.recv_timeout(Duration::from_millis(50)) {
-                Ok(bytes) => self.take_result(&bytes),
+                Ok(bytes) => self.take_result(&bytes.to_bytes()),
                 Err(_) => self.poll_status(),
             }
             while let Ok(bytes) = self.results.try_recv() {
-                self.take_result(&bytes);
+                self.take_result(&bytes.to_bytes());
             }
         }
     }

@@ -7,6 +7,7 @@ use base64::Engine;
 
 use super::packed::{Packed, PackedField};
 use super::scalar::Scalar;
+use super::wire::FramedMessage;
 use crate::error::{Error, Result};
 use crate::frame::{Box3, ClassTable};
 
@@ -348,6 +349,42 @@ pub fn pointcloud(
     let mut data = vec![0u8; stride * count];
     fill(&mut data);
     PointCloud {
+        data,
+        ..pointcloud_without_data(stamp_ns, frame_id, fields, stride)
+    }
+}
+
+/// The encoded foxglove.PointCloud of [`pointcloud`] laid out around its
+/// `stride × count` data bytes, to be written in place by
+/// [`FramedMessage::write`]. `data` is the message's last field (tag 6), so
+/// the head is every other field, then the data's key and length.
+pub fn pointcloud_framed(
+    stamp_ns: u64,
+    frame_id: &str,
+    fields: &[PackedField],
+    stride: usize,
+    count: usize,
+) -> FramedMessage {
+    use prost::Message as _;
+    let body = stride * count;
+    let header = pointcloud_without_data(stamp_ns, frame_id, fields, stride);
+    let mut head = Vec::with_capacity(header.encoded_len() + 16);
+    header.encode(&mut head).expect("a Vec grows as needed");
+    // prost leaves an empty bytes field out; so do we, to give the same bytes.
+    if body > 0 {
+        prost::encoding::encode_key(6, prost::encoding::WireType::LengthDelimited, &mut head);
+        prost::encoding::encode_varint(body as u64, &mut head);
+    }
+    FramedMessage {
+        head,
+        body,
+        tail: Vec::new(),
+    }
+}
+
+/// Every field of a foxglove.PointCloud but its data.
+fn pointcloud_without_data(stamp_ns: u64, frame_id: &str, fields: &[PackedField], stride: usize) -> PointCloud {
+    PointCloud {
         timestamp: Some(Timestamp::from_ns(stamp_ns)),
         frame_id: frame_id.into(),
         pose: Some(Pose {
@@ -366,7 +403,7 @@ pub fn pointcloud(
                 r#type: f.scalar.to_foxglove(),
             })
             .collect(),
-        data,
+        data: Vec::new(),
     }
 }
 

@@ -6,7 +6,7 @@ use prost::Message as _;
 
 use super::mcap_out::Schema;
 use super::packed::{encode_labelled, labelled_fields, LabelSource, LABELLED_POINT_STEP};
-use super::wire::WireWriter;
+use super::wire::{FramedMessage, WireWriter};
 use super::{foxglove, ros};
 use crate::frame::{Box3, ClassTable, Frame};
 
@@ -39,35 +39,59 @@ pub const BOXES_FOXGLOVE: Schema = Schema {
     message_encoding: "protobuf",
 };
 
+/// A frame's labelled cloud, laid out and ready to be written into any buffer
+/// of [`len`](Self::len) bytes: a `Vec`, or a shared-memory buffer (the Zenoh sink).
+pub struct LabelledMessage<'a> {
+    frame: &'a Frame,
+    framed: FramedMessage,
+}
+
+impl<'a> LabelledMessage<'a> {
+    /// Lay out `frame`'s labelled cloud (ROS 2 CDR or Foxglove protobuf).
+    pub fn new(frame: &'a Frame, ros2: bool) -> Self {
+        let fields = labelled_fields();
+        let n = frame.layout.input_points;
+        let framed = if ros2 {
+            let writer = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), 0, 0));
+            let dense = frame.layout.kept.is_none();
+            ros::pointcloud2_framed(
+                writer,
+                frame.stamp_ns,
+                &frame.frame_id,
+                &fields,
+                LABELLED_POINT_STEP,
+                n,
+                dense,
+            )
+        } else {
+            foxglove::pointcloud_framed(frame.stamp_ns, &frame.frame_id, &fields, LABELLED_POINT_STEP, n)
+        };
+        Self { frame, framed }
+    }
+
+    /// Bytes of the encoded message.
+    pub fn len(&self) -> usize {
+        self.framed.len()
+    }
+
+    /// Whether the message has no bytes (never: a cloud has a header).
+    pub fn is_empty(&self) -> bool {
+        self.framed.is_empty()
+    }
+
+    /// Encode into `out`, exactly [`len`](Self::len) bytes: header, then every point packed in place.
+    pub fn write(&self, out: &mut [u8]) {
+        let labels = LabelSource::predictions(self.frame);
+        self.framed.write(out, |data| encode_labelled(self.frame, labels, data));
+    }
+}
+
 /// Encode a frame's labelled cloud in lidarflow's labelled layout (ROS 2 CDR or Foxglove protobuf).
 pub fn encode_labels(frame: &Frame, ros2: bool, out: &mut Vec<u8>) {
-    let fields = labelled_fields();
-    let n = frame.layout.input_points;
-    let labels = LabelSource::predictions(frame);
+    let message = LabelledMessage::new(frame, ros2);
     out.clear();
-    if ros2 {
-        let writer = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), LABELLED_POINT_STEP, n));
-        *out = ros::write_pointcloud2(
-            writer,
-            frame.stamp_ns,
-            &frame.frame_id,
-            &fields,
-            LABELLED_POINT_STEP,
-            n,
-            frame.layout.kept.is_none(),
-            |data| encode_labelled(frame, labels, data),
-        );
-    } else {
-        let cloud = foxglove::pointcloud(
-            frame.stamp_ns,
-            &frame.frame_id,
-            &fields,
-            LABELLED_POINT_STEP,
-            n,
-            |data| encode_labelled(frame, labels, data),
-        );
-        cloud.encode(out).expect("a Vec grows as needed");
-    }
+    out.resize(message.len(), 0);
+    message.write(out);
 }
 
 /// Encode `boxes` of `frame` as `vision_msgs/msg/Detection3DArray` (ROS 2 CDR) or `foxglove.SceneUpdate`.
@@ -76,5 +100,61 @@ pub fn encode_boxes(frame: &Frame, boxes: &[Box3], classes: &ClassTable, ros2: b
         ros::write_detection3d_array_cdr(frame.stamp_ns, &frame.frame_id, boxes, classes)
     } else {
         foxglove::scene_update(frame.stamp_ns, &frame.frame_id, boxes, classes).encode_to_vec()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::PointCloud;
+    use crate::io::cloud::CloudFormat;
+
+    fn labelled_frame() -> Frame {
+        let mut points = PointCloud::with_capacity(3);
+        points.push(1.0, 2.0, 3.0, 0.25);
+        points.push(-4.0, 5.5, 0.5, 0.75);
+        points.push(10.0, 0.0, -1.5, 1.0);
+        let mut frame = Frame::new(7, 1_700_000_000_123_456_789, "velodyne", points);
+        frame.annotations.semantic = Some(vec![9, 1, 0]);
+        frame
+    }
+
+    #[test]
+    fn laid_out_foxglove_bytes_equal_prost_encoding_the_whole_message() {
+        let frame = labelled_frame();
+        let message = LabelledMessage::new(&frame, false);
+        let mut in_place = vec![0xAA; message.len()];
+        message.write(&mut in_place);
+        let whole = foxglove::pointcloud(
+            frame.stamp_ns,
+            &frame.frame_id,
+            &labelled_fields(),
+            LABELLED_POINT_STEP,
+            3,
+            |d| encode_labelled(&frame, LabelSource::predictions(&frame), d),
+        );
+        assert_eq!(in_place, whole.encode_to_vec());
+    }
+
+    #[test]
+    fn laid_out_cdr_decodes_to_the_frame_it_came_from() {
+        let frame = labelled_frame();
+        let message = LabelledMessage::new(&frame, true);
+        let mut in_place = vec![0xAA; message.len()];
+        message.write(&mut in_place);
+        let mut grown = Vec::new();
+        encode_labels(&frame, true, &mut grown);
+        assert_eq!(in_place, grown);
+        let decoded = CloudFormat::Ros2.decode(&in_place, &["semantic"]).unwrap();
+        assert_eq!(decoded.stamp_ns, frame.stamp_ns);
+        assert_eq!(decoded.frame_id, "velodyne");
+        let cloud = decoded.cloud.points;
+        assert_eq!(
+            (cloud.x.clone(), cloud.y.clone(), cloud.z.clone()),
+            (frame.points.x.clone(), frame.points.y.clone(), frame.points.z.clone())
+        );
+        assert_eq!(cloud.intensity, vec![0.25, 0.75, 1.0]);
+        // `is_dense` (the tail after the data): every input point is in the message.
+        assert_eq!(*in_place.last().unwrap(), 1);
     }
 }

@@ -4,7 +4,7 @@
 
 use super::packed::{Packed, PackedField};
 use super::scalar::Scalar;
-use super::wire::{CdrReader, Ros1Reader, WireRead, WireWriter};
+use super::wire::{CdrReader, FramedMessage, Ros1Reader, WireRead, WireWriter};
 use crate::error::{Error, Result};
 use crate::frame::{Box3, ClassTable};
 
@@ -123,7 +123,7 @@ fn header(w: &mut WireWriter, stamp_ns: u64, frame_id: &str) {
 /// `count × point_step` data bytes.
 #[allow(clippy::too_many_arguments)]
 pub fn write_pointcloud2(
-    mut w: WireWriter,
+    w: WireWriter,
     stamp_ns: u64,
     frame_id: &str,
     fields: &[PackedField],
@@ -132,6 +132,20 @@ pub fn write_pointcloud2(
     dense: bool,
     fill: impl FnOnce(&mut [u8]),
 ) -> Vec<u8> {
+    pointcloud2_framed(w, stamp_ns, frame_id, fields, point_step, count, dense).to_vec(fill)
+}
+
+/// A one-row PointCloud2 laid out around its `count × point_step` data bytes,
+/// to be written in place by [`FramedMessage::write`].
+pub fn pointcloud2_framed(
+    mut w: WireWriter,
+    stamp_ns: u64,
+    frame_id: &str,
+    fields: &[PackedField],
+    point_step: usize,
+    count: usize,
+    dense: bool,
+) -> FramedMessage {
     header(&mut w, stamp_ns, frame_id);
     w.u32(1);
     w.u32(count as u32);
@@ -144,10 +158,14 @@ pub fn write_pointcloud2(
     }
     w.bool(false);
     w.u32(point_step as u32);
-    w.u32((count * point_step) as u32);
-    fill(w.byte_seq(count * point_step));
-    w.bool(dense);
-    w.finish()
+    w.u32((count * point_step) as u32); // row_step: one row
+    w.u32((count * point_step) as u32); // the data's sequence length
+    FramedMessage {
+        head: w.finish(),
+        body: count * point_step,
+        // `is_dense`: a bool needs no alignment, so it follows the data as is in either serialisation.
+        tail: vec![dense as u8],
+    }
 }
 
 /// Room a PointCloud2 of `count` points needs.

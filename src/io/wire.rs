@@ -259,6 +259,49 @@ impl WireWriter {
     }
 }
 
+/// A message laid out around its bulk (a cloud's packed points): the bytes
+/// before it, its length and the bytes after it, so that the whole message can
+/// be written once, straight into the buffer that carries it (a `Vec`, or a
+/// shared-memory buffer of Zenoh's), without encoding the points elsewhere first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FramedMessage {
+    /// Everything before the bulk, its length prefix included.
+    pub head: Vec<u8>,
+    /// Bytes of the bulk.
+    pub body: usize,
+    /// Everything after it.
+    pub tail: Vec<u8>,
+}
+
+impl FramedMessage {
+    /// Bytes of the whole message.
+    pub fn len(&self) -> usize {
+        self.head.len() + self.body + self.tail.len()
+    }
+
+    /// Whether the message has no bytes at all.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Write the message into `out` (exactly [`len`](Self::len) bytes), `fill` writing the bulk in place.
+    pub fn write(&self, out: &mut [u8], fill: impl FnOnce(&mut [u8])) {
+        assert_eq!(out.len(), self.len(), "a framed message fills its buffer exactly");
+        let (head, rest) = out.split_at_mut(self.head.len());
+        let (body, tail) = rest.split_at_mut(self.body);
+        head.copy_from_slice(&self.head);
+        fill(body);
+        tail.copy_from_slice(&self.tail);
+    }
+
+    /// The message as a new `Vec`.
+    pub fn to_vec(&self, fill: impl FnOnce(&mut [u8])) -> Vec<u8> {
+        let mut out = vec![0u8; self.len()];
+        self.write(&mut out, fill);
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

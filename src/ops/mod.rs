@@ -35,7 +35,7 @@ pub use voxel::VoxelStage;
 pub use zenoh_params::SessionCache;
 pub use zenoh_settings::{ZenohSettings, ZENOH_KEYS};
 #[cfg(feature = "zenoh")]
-pub use zenoh_sink::ZenohSink;
+pub use zenoh_sink::{labelled_payload, shm_pool, ShmPool, ZenohSink};
 #[cfg(feature = "zenoh")]
 pub use zenoh_source::ZenohSource;
 

@@ -3,15 +3,16 @@
 
 use std::sync::Arc;
 
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::qos::CongestionControl;
+use zenoh::shm::{GarbageCollect, PosixShmProviderBackend, ShmProvider};
 use zenoh::Wait;
 
 use super::zenoh_params::{session_from, with_session_params};
 use super::{OpSpec, ParamDefault, ParamKind, ParamSpec, Params};
 use crate::error::{Error, Result};
 use crate::frame::{ClassTable, Ecosystem, Frame};
-use crate::io::labelled::{encode_boxes, encode_labels};
+use crate::io::labelled::{encode_boxes, LabelledMessage};
 use crate::runtime::{NodeBody, Role, Sink};
 
 pub(super) const SPEC: OpSpec = OpSpec {
@@ -27,9 +28,39 @@ pub(super) const SPEC: OpSpec = OpSpec {
     build: |p, ctx| Ok(NodeBody::Sink(Box::new(ZenohSink::open(p, session_from(p, ctx)?, ctx.classes.clone())?))),
 };
 
+/// The session's shared-memory provider, when shared memory is on.
+pub type ShmPool = Arc<ShmProvider<PosixShmProviderBackend>>;
+
+/// The shared-memory provider of `session` (the pool its transport uses for
+/// large payloads), or `None` where the session has shared memory off.
+pub fn shm_pool(session: &zenoh::Session) -> Option<ShmPool> {
+    session.get_shm_provider().wait()
+}
+
+/// `frame`'s labelled cloud as a Zenoh payload, encoded straight into a buffer
+/// of `pool` when there is one with room (a peer on this host then reads it
+/// in place; a remote one gets it through the socket as usual), else into a `Vec`.
+pub fn labelled_payload(frame: &Frame, ros2: bool, pool: Option<&ShmPool>) -> ZBytes {
+    let message = LabelledMessage::new(frame, ros2);
+    // GarbageCollect: reclaim buffers the subscribers have released, never block on a full pool.
+    let shared = pool.and_then(|p| p.alloc(message.len()).with_policy::<GarbageCollect>().wait().ok());
+    match shared {
+        Some(mut buffer) => {
+            message.write(&mut buffer);
+            buffer.into()
+        }
+        None => {
+            let mut out = vec![0u8; message.len()];
+            message.write(&mut out);
+            out.into()
+        }
+    }
+}
+
 /// Publishes labels and boxes.
 pub struct ZenohSink {
     session: zenoh::Session,
+    shm: Option<ShmPool>,
     prefix: String,
     encoding: String,
     congestion: CongestionControl,
@@ -45,6 +76,7 @@ impl ZenohSink {
             CongestionControl::Block
         };
         Ok(Self {
+            shm: shm_pool(&session),
             session,
             prefix: p.str("prefix").to_string(),
             encoding: p.str("encoding").to_string(),
@@ -54,7 +86,7 @@ impl ZenohSink {
     }
 
     /// Publish `data`, handing the buffer to Zenoh (no copy).
-    fn put(&self, key: &str, data: Vec<u8>, encoding: Encoding) -> Result<()> {
+    fn put(&self, key: &str, data: impl Into<ZBytes>, encoding: Encoding) -> Result<()> {
         self.session
             .put(key, data)
             .encoding(encoding)
@@ -71,8 +103,7 @@ impl Sink for ZenohSink {
             "foxglove" => false,
             _ => frame.ecosystem == Ecosystem::Ros2,
         };
-        let mut labels = Vec::new();
-        encode_labels(frame, ros2, &mut labels);
+        let labels = labelled_payload(frame, ros2, self.shm.as_ref());
         let enc = if ros2 {
             Encoding::APPLICATION_CDR
         } else {

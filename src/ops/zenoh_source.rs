@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
+use zenoh::bytes::ZBytes;
 use zenoh::Wait;
 
 use super::zenoh_params::{session_from, with_session_params};
@@ -38,7 +39,8 @@ pub(super) const SPEC: OpSpec = OpSpec {
 struct Received {
     key: String,
     encoding: String,
-    payload: Vec<u8>,
+    /// The sample's own bytes (shared memory, or the transport's buffers): held, not copied.
+    payload: ZBytes,
 }
 
 /// Point clouds from a Zenoh subscription.
@@ -71,7 +73,7 @@ impl ZenohSource {
                 let mut item = Received {
                     key: sample.key_expr().to_string(),
                     encoding: sample.encoding().to_string(),
-                    payload: sample.payload().to_bytes().into_owned(),
+                    payload: sample.payload().clone(),
                 };
                 // Live data must not fall behind: drop the oldest sample, and count it.
                 loop {
@@ -127,8 +129,11 @@ impl Source for ZenohSource {
                 continue;
             };
             let format = self.format(&r.encoding);
+            // Borrowed where the payload is one run of bytes (a shared-memory buffer, a
+            // sample that fit one batch); copied together only where it came in pieces.
+            let bytes = r.payload.to_bytes();
             // A live sensor does not stop for one bad sample: skip it and count it.
-            let decoded = match format.decode_with(&r.payload, &[], self.decode) {
+            let decoded = match format.decode_with(&bytes, &[], self.decode) {
                 Ok(d) => d,
                 Err(e) => {
                     self.malformed += 1;
