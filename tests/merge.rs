@@ -209,6 +209,17 @@ fn merging_joins_exactly_the_neighbours_above_threshold() {
     };
     let s = grow(&graph, &clusters, &extras, None, &colour_only(), strict);
     assert_eq!(s.of_cluster, vec![1, 1, 2, 3, 4]);
+    // No merge (training's ablation): every cluster alone, the click's label on its own cluster only.
+    let s = grow(
+        &graph,
+        &clusters,
+        &extras,
+        None,
+        &colour_only(),
+        MergeConfig::none().thresholds,
+    );
+    assert_eq!(s.of_cluster, vec![1, 2, 3, 4, 5]);
+    assert_eq!(s.labels, vec![9, 0, 0, 0, 0]);
 }
 
 #[test]

@@ -11,6 +11,7 @@ use lidarflow::learn::cpu_device;
 use lidarflow::learn::dataset::{load, log_name, DataSpec, FrontEnd};
 use lidarflow::learn::model::{ModelCard, SegmentModel};
 use lidarflow::learn::train::{StepLosses, TrainConfig, TrainObserver, Trainer};
+use lidarflow::merge::MergeConfig;
 use lidarflow::ClassTable;
 
 /// What `lidarflow train` was asked.
@@ -153,7 +154,15 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         config.seed = s;
     }
     let classes = ClassTable::default();
-    let front = FrontEnd::default();
+    let front = FrontEnd {
+        view: config.view,
+        merge: if config.merge {
+            MergeConfig::outdoor()
+        } else {
+            MergeConfig::none()
+        },
+        ..FrontEnd::default()
+    };
     let spec = DataSpec {
         logs: args.data.clone(),
         stride: args.stride.max(1),

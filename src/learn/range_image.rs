@@ -14,17 +14,36 @@ pub const NONE: u32 = u32::MAX;
 /// Input channels per pixel: range, x, y, z, intensity, normal (3), curvature, occupied.
 pub const INPUT_CHANNELS: usize = 10;
 
-/// How clouds are laid out as images.
+/// How clouds are laid out as images, and how their intensity is scaled into
+/// the network's input.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RangeView {
     /// Image rows (beams).
     pub rows: usize,
-    /// Image columns (azimuth bins over 360°).
+    /// Image columns (azimuth bins over `azimuth_span_deg`).
     pub cols: usize,
     /// Elevation of the top row, degrees, for clouds without a `ring` field.
     pub fov_up_deg: f32,
     /// Elevation of the bottom row, degrees.
     pub fov_down_deg: f32,
+    /// Azimuth the columns cover, degrees, centred on forward: 360 for a
+    /// spinning sensor (the image wraps around), less for a forward-looking
+    /// one (points outside it have no pixel and take class 0).
+    #[serde(default = "full_turn")]
+    pub azimuth_span_deg: f32,
+    /// Intensity is multiplied by this in the input, so that every sensor
+    /// feeds roughly 0-1: 1 for KITTI's reflectance and the simulator, 1/200
+    /// for a sensor reporting 0-200.
+    #[serde(default = "unit_scale")]
+    pub intensity_scale: f32,
+}
+
+fn full_turn() -> f32 {
+    360.0
+}
+
+fn unit_scale() -> f32 {
+    1.0
 }
 
 impl RangeView {
@@ -34,11 +53,31 @@ impl RangeView {
         cols: 512,
         fov_up_deg: 3.0,
         fov_down_deg: -25.0,
+        azimuth_span_deg: 360.0,
+        intensity_scale: 1.0,
     };
 
     /// Pixels per image.
     pub fn pixels(&self) -> usize {
         self.rows * self.cols
+    }
+
+    /// Whether the columns go all the way round (the first and last are neighbours).
+    pub fn wraps(&self) -> bool {
+        self.azimuth_span_deg >= 360.0
+    }
+
+    /// The column of a sensor-relative direction, `None` outside the span:
+    /// forward in the middle, left (positive azimuth) towards column 0.
+    fn column(&self, x: f32, y: f32) -> Option<usize> {
+        let cols = self.cols as f32;
+        let u = 0.5 - y.atan2(x) / self.azimuth_span_deg.to_radians();
+        let col = (u * cols).floor();
+        if self.wraps() {
+            Some((col as isize).rem_euclid(self.cols as isize) as usize)
+        } else {
+            (0.0..cols).contains(&col).then_some(col as usize)
+        }
     }
 
     /// Lay `points` out as an image. The row is the point's `ring` when the
@@ -75,8 +114,9 @@ impl RangeView {
                     (v * rows as f32).floor().clamp(0.0, rows as f32 - 1.0) as usize
                 }
             };
-            let u = 0.5 * (1.0 - y.atan2(x) / std::f32::consts::PI);
-            let col = ((u * cols as f32).floor() as isize).rem_euclid(cols as isize) as usize;
+            let Some(col) = self.column(x, y) else {
+                continue;
+            };
             let p = row * cols + col;
             pixel_of_point[i] = p as u32;
             if r < range[p] {
@@ -138,7 +178,7 @@ impl RangeImage {
                 x / 50.0,
                 y / 50.0,
                 z / 3.0,
-                points.intensity[i],
+                points.intensity[i] * self.view.intensity_scale,
                 normal[0],
                 normal[1],
                 normal[2],
@@ -199,7 +239,15 @@ impl RangeImage {
         candidates.clear();
         for rr in (row - half).max(0)..=(row + half).min(rows - 1) {
             for dc in -half..=half {
-                let q = (rr * cols + (col + dc).rem_euclid(cols)) as usize;
+                let c = col + dc;
+                let c = if self.view.wraps() {
+                    c.rem_euclid(cols)
+                } else if (0..cols).contains(&c) {
+                    c
+                } else {
+                    continue;
+                };
+                let q = (rr * cols + c) as usize;
                 let w = self.winner[q];
                 if w == NONE {
                     continue;
@@ -270,7 +318,58 @@ mod tests {
         cols: 8,
         fov_up_deg: 10.0,
         fov_down_deg: -30.0,
+        azimuth_span_deg: 360.0,
+        intensity_scale: 1.0,
     };
+
+    /// A forward-looking sensor: 90° of azimuth over 8 columns, intensity 0-200.
+    const FORWARD: RangeView = RangeView {
+        azimuth_span_deg: 90.0,
+        intensity_scale: 0.005,
+        ..VIEW
+    };
+
+    #[test]
+    fn a_forward_view_spreads_its_span_over_the_columns_and_leaves_the_rest_out() {
+        let at = |deg: f32| {
+            let a = deg.to_radians();
+            [10.0 * a.cos(), 10.0 * a.sin(), 0.0]
+        };
+        // Azimuth +44°, +10°, 0°, −30°, −40° and, outside the span, +60° and behind.
+        let c = cloud(
+            &[at(44.0), at(10.0), at(0.0), at(-30.0), at(-40.0), at(60.0), at(180.0)],
+            Some(vec![0; 7]),
+        );
+        let image = FORWARD.project(&c, [0.0; 3]);
+        // u = 0.5 − az / 90°: 0.011 → column 0, 0.389 → 3, 0.5 → 4, 0.833 → 6, 0.944 → 7.
+        assert_eq!(image.pixel_of_point, vec![0, 3, 4, 6, 7, NONE, NONE]);
+        assert_eq!(image.range_of_point[5], 10.0);
+        let mut class = vec![0u16; FORWARD.pixels()];
+        class[6] = 5;
+        class[7] = 5;
+        let score = vec![1.0; FORWARD.pixels()];
+        // Column 0's point does not see columns 6 and 7 across the edge; points outside take 0.
+        let (labels, _) = image.labels_to_points(&class, &score, Vote::default());
+        assert_eq!(labels, vec![0, 0, 0, 5, 5, 0, 0]);
+        // In a 360° view the same two columns are column 0's neighbours and outvote it.
+        let round = VIEW.project(&cloud(&[at(175.0), at(-170.0), at(-120.0)], Some(vec![0; 3])), [0.0; 3]);
+        assert_eq!(round.pixel_of_point, vec![0, 7, 6]);
+        assert_eq!(round.labels_to_points(&class, &score, Vote::default()).0, vec![5, 5, 5]);
+    }
+
+    #[test]
+    fn intensity_is_scaled_into_the_input() {
+        let c = cloud(&[[10.0, 0.0, 0.0]], Some(vec![0]));
+        let f = FORWARD.project(&c, [0.0; 3]).features(&c, None, None);
+        // intensity 0.5 × 0.005, in channel 4 at column 4 of row 0
+        assert_eq!(f[4 * FORWARD.pixels() + 4], 0.0025);
+    }
+
+    #[test]
+    fn cards_written_before_the_span_and_scale_existed_read_as_a_spinning_sensor() {
+        let old = r#"{"rows": 64, "cols": 512, "fov_up_deg": 3.0, "fov_down_deg": -25.0}"#;
+        assert_eq!(serde_json::from_str::<RangeView>(old).unwrap(), RangeView::HDL64);
+    }
 
     #[test]
     fn forward_lies_in_the_middle_column_and_rings_pick_rows() {

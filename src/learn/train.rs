@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dataset::{presence, FrontEnd, TrainingFrame};
 use super::losses::{binary_cross_entropy, cross_entropy, js_divergence, one_hot, weighted_one_hot};
-use super::range_image::{RangeImage, INPUT_CHANNELS, NONE};
+use super::range_image::{RangeImage, RangeView, INPUT_CHANNELS, NONE};
 use super::range_net::{RangeNet, RangeNetConfig};
 use crate::frame::{ClassTable, PointCloud};
 use crate::rng::Rng;
@@ -112,6 +112,21 @@ pub struct TrainConfig {
     /// (n_max / n_c)^this, n_c its count among the training targets (clicks and
     /// pseudo labels, or the truth with `full`); 0 = off, 0.5 = inverse square root.
     pub class_balance: f32,
+    /// The image layout and input scaling (the sensor's field of view).
+    #[serde(default = "hdl64")]
+    pub view: RangeView,
+    /// Pseudo labels from the merged segments (true), or from the expansion's
+    /// clusters alone (false: the ablation without the merge).
+    #[serde(default = "yes")]
+    pub merge: bool,
+}
+
+fn hdl64() -> RangeView {
+    RangeView::HDL64
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for TrainConfig {
@@ -129,6 +144,8 @@ impl Default for TrainConfig {
             full: false,
             widths: RangeNetConfig::small(1).widths,
             class_balance: 0.5,
+            view: RangeView::HDL64,
+            merge: true,
         }
     }
 }
@@ -610,7 +627,6 @@ fn labelled_segment_means(frame: &TrainingFrame) -> Option<(Vec<f32>, Vec<usize>
 mod tests {
     use super::*;
     use crate::frame::{Frame, GroundTruth, WeakLabel};
-    use crate::learn::range_image::RangeView;
     use burn::module::{ModuleVisitor, Param};
     use burn::tensor::Gradients;
 
@@ -654,6 +670,7 @@ mod tests {
                 cols: 32,
                 fov_up_deg: 0.0,
                 fov_down_deg: -40.0,
+                ..RangeView::HDL64
             },
             ..FrontEnd::default()
         }

@@ -59,6 +59,19 @@ impl MergeConfig {
         Self::paper()
     }
 
+    /// No merging: every expansion cluster is its own segment and its weak
+    /// label, if any, its pseudo label (training's ablation without the merge).
+    pub fn none() -> Self {
+        Self {
+            thresholds: Thresholds {
+                merge: f32::INFINITY,
+                seed: f32::INFINITY,
+                absorb: 0,
+            },
+            ..Self::outdoor()
+        }
+    }
+
     /// Outdoor LiDAR, tuned on simulated HDL-64E frames of seeds 100 and 101
     /// against their truth (`lidarflow bench merge --tune`; docs/results.md):
     /// M_color and the surface step, on the 8 nearest neighbours, thresholds
