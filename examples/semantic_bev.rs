@@ -1,7 +1,9 @@
 //! Bird's-eye pictures of what a trained model labels on a real KITTI sweep,
 //! each point in its class's SemanticKITTI colour, beside the truth when a
-//! SemanticKITTI `.label` is given. Writes `docs/img/semantic_NAME.png` (and
-//! `semantic_NAME_truth.png`) and prints the share of points per class.
+//! SemanticKITTI `.label` is given; and the boxes `replay.toml`'s stages find
+//! there (expand, merge, the model, detect) drawn over the same picture. Writes
+//! `docs/img/semantic_kitti_NAME.png`, `boxes_kitti_NAME.png` (and
+//! `semantic_kitti_NAME_truth.png`); prints the share of points per class and every box.
 //!
 //! `cargo run --release --example semantic_bev -- models/sim-range-20 ../shared/data/kitti/000000.bin`
 
@@ -10,7 +12,7 @@ mod common;
 use std::path::Path;
 
 use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne, without_no_returns};
-use lidarflow::frame::{ClassTable, Frame};
+use lidarflow::frame::{Box3, ClassTable, Frame};
 use lidarflow::learn::{cpu_device, SegmentModel};
 
 fn main() {
@@ -33,6 +35,7 @@ fn main() {
         a.normals.as_deref(),
         a.curvature.as_deref(),
     );
+    let boxes = detect_boxes(&mut frame, &prediction.semantic, &prediction.score, &classes);
     let mut counts = vec![0usize; classes.len()];
     for &c in &prediction.semantic {
         counts[c as usize] += 1;
@@ -52,12 +55,35 @@ fn main() {
         |i| colour_of(prediction.semantic[i]),
         Path::new(&out),
     );
-    println!("wrote {out}");
+    let mut img = common::bird_eye_image(&frame.points, 50.0, |i| colour_of(prediction.semantic[i]));
+    common::draw_boxes(&mut img, 50.0, &boxes, |b| colour_of(b.class));
+    let boxes_png = format!("docs/img/boxes_kitti_{stem}.png");
+    common::write_png(&img, Path::new(&boxes_png));
+    for b in &boxes {
+        let [x, y, z] = b.center;
+        let [l, w, h] = b.size;
+        println!(
+            "  box {:<12} at ({x:6.1}, {y:6.1}, {z:5.1}) m, {l:.1} × {w:.1} × {h:.1} m, yaw {:4.0}°, score {:.2}",
+            classes.get(b.class).map_or("?", |c| c.name.as_str()),
+            b.yaw.to_degrees(),
+            b.score
+        );
+    }
     if let Some(label) = args.get(2) {
         let (truth, _) = read_semantic_labels(Path::new(label), raw.len(), &classes).unwrap_or_else(|e| panic!("{e}"));
         let truth: Vec<u16> = keep.iter().map(|&i| truth[i]).collect();
         let out = format!("docs/img/semantic_kitti_{stem}_truth.png");
         common::bird_eye_png(&frame.points, 50.0, |i| colour_of(truth[i]), Path::new(&out));
-        println!("wrote {out}");
     }
+}
+
+/// The boxes of `replay.toml`'s later stages, with its defaults: expansion and
+/// merge (outdoor profiles), the model's classes, then `detect`.
+fn detect_boxes(frame: &mut Frame, semantic: &[u16], score: &[f32], classes: &ClassTable) -> Vec<Box3> {
+    lidarflow::cluster::annotate(frame, lidarflow::cluster::ExpandConfig::OUTDOOR).unwrap();
+    lidarflow::merge::annotate(frame, &lidarflow::merge::MergeConfig::outdoor(), classes).unwrap();
+    frame.annotations.semantic = Some(semantic.to_vec());
+    frame.annotations.semantic_score = Some(score.to_vec());
+    lidarflow::detect::annotate(frame, &Default::default(), classes).unwrap();
+    frame.annotations.boxes.clone()
 }
