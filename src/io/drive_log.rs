@@ -149,6 +149,7 @@ impl DriveLogWriter {
                     instance: truth.instance.as_deref(),
                     cluster: None,
                     segment: None,
+                    semantic_score: None,
                 };
                 let fields = labelled_fields();
                 let n = frame.layout.input_points;

@@ -116,6 +116,7 @@ mod tests {
         points.push(10.0, 0.0, -1.5, 1.0);
         let mut frame = Frame::new(7, 1_700_000_000_123_456_789, "velodyne", points);
         frame.annotations.semantic = Some(vec![9, 1, 0]);
+        frame.annotations.semantic_score = Some(vec![0.5, 0.25, 0.0]);
         frame
     }
 
@@ -156,5 +157,12 @@ mod tests {
         assert_eq!(cloud.intensity, vec![0.25, 0.75, 1.0]);
         // `is_dense` (the tail after the data): every input point is in the message.
         assert_eq!(*in_place.last().unwrap(), 1);
+        // The network's score, float32 at offset 32 of each point.
+        let data = &in_place[in_place.len() - 1 - 3 * LABELLED_POINT_STEP..in_place.len() - 1];
+        let scores: Vec<f32> = data
+            .chunks_exact(LABELLED_POINT_STEP)
+            .map(|p| f32::from_le_bytes(p[32..36].try_into().unwrap()))
+            .collect();
+        assert_eq!(scores, vec![0.5, 0.25, 0.0]);
     }
 }

@@ -311,11 +311,12 @@ pub fn labelled_fields() -> Vec<PackedField> {
         f("instance", 16, Scalar::U32),
         f("cluster", 20, Scalar::U32),
         f("segment", 28, Scalar::U32),
+        f("semantic_score", 32, Scalar::F32),
     ]
 }
 
 /// Bytes per point of the labelled cloud.
-pub const LABELLED_POINT_STEP: usize = 32;
+pub const LABELLED_POINT_STEP: usize = 36;
 
 /// Where the labels of a labelled cloud come from.
 #[derive(Debug, Clone, Copy)]
@@ -328,6 +329,8 @@ pub struct LabelSource<'a> {
     pub cluster: Option<&'a [u32]>,
     /// Segment id per working point.
     pub segment: Option<&'a [u32]>,
+    /// The network's probability of each working point's class.
+    pub semantic_score: Option<&'a [f32]>,
 }
 
 impl<'a> LabelSource<'a> {
@@ -339,6 +342,7 @@ impl<'a> LabelSource<'a> {
             instance: a.instance.as_deref(),
             cluster: a.cluster.as_deref(),
             segment: a.segment.as_deref(),
+            semantic_score: a.semantic_score.as_deref(),
         }
     }
 }
@@ -354,6 +358,7 @@ pub fn encode_labelled(frame: &Frame, labels: LabelSource<'_>, out: &mut [u8]) {
     let instance = labels.instance.map(|s| layout.scatter(s, 0));
     let cluster = labels.cluster.map(|s| layout.scatter(s, 0));
     let segment = labels.segment.map(|s| layout.scatter(s, 0));
+    let score = labels.semantic_score.map(|s| layout.scatter(s, 0.0));
     for (i, p) in out.chunks_exact_mut(LABELLED_POINT_STEP).enumerate() {
         p[0..4].copy_from_slice(&x[i].to_le_bytes());
         p[4..8].copy_from_slice(&y[i].to_le_bytes());
@@ -364,6 +369,7 @@ pub fn encode_labelled(frame: &Frame, labels: LabelSource<'_>, out: &mut [u8]) {
         p[24..26].copy_from_slice(&semantic.as_ref().map_or(0, |v| v[i]).to_le_bytes());
         p[26..28].fill(0);
         p[28..32].copy_from_slice(&segment.as_ref().map_or(0, |v| v[i]).to_le_bytes());
+        p[32..36].copy_from_slice(&score.as_ref().map_or(0.0, |v| v[i]).to_le_bytes());
     }
 }
 
