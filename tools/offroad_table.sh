@@ -6,14 +6,16 @@
 #   tools/offroad_table.sh [DATA=../shared/data/offroad] [OUT=out/offroad]
 #
 # Environment: LIDARFLOW (the binary, default `lidarflow`), EPOCHS (default 10),
-# RUNS (which trainings, default all: full w20 no-merge no-aug no-rec no-cls
-# no-clus no-wsl w50 w100 w200). Each model's training log is OUT/NAME.log.
+# RUNS (which trainings, default the table of docs/results.md: full full-seed2
+# w20 w20-seed2 w50 w100 w200 no-merge no-aug no-rec no-cls no-clus no-wsl;
+# NAME-seedN trains NAME with seed N).
+# Each model's training log is OUT/NAME.log.
 set -euo pipefail
 data=${1:-../shared/data/offroad}
 out=${2:-out/offroad}
 bin=${LIDARFLOW:-lidarflow}
 epochs=${EPOCHS:-10}
-runs=${RUNS:-full w20 no-merge no-aug no-rec no-cls no-clus no-wsl w50 w100 w200}
+runs=${RUNS:-full full-seed2 w20 w20-seed2 w50 w100 w200 no-merge no-aug no-rec no-cls no-clus no-wsl}
 base=models/configs/offroad.json
 mkdir -p "$out/logs" "$out/models" "$out/configs"
 
@@ -35,16 +37,20 @@ PY
 
 for run in $runs; do
   args=()
-  case $run in
-    full) args=(--full --config "$(config full '{}')") ;;
-    w20) args=(--config "$(config w20 '{}')") ;;
-    w50|w100|w200) args=(--labels "${run#w}" --config "$(config "$run" '{}')") ;;
+  # NAME-seedN: the run NAME with another seed of weights, order and augmentation.
+  seed=1
+  if [[ $run == *-seed* ]]; then seed=${run##*-seed}; fi
+  kind=${run%-seed*}
+  case $kind in
+    full) args=(--full --config "$(config "$run" '{}')") ;;
+    w20) args=(--config "$(config "$run" '{}')") ;;
+    w50|w100|w200) args=(--labels "${kind#w}" --config "$(config "$run" '{}')") ;;
     no-merge) args=(--config "$(config "$run" '{"merge": false}')") ;;
-    no-*) args=(--config "$(config "$run" "{\"weights\": {\"${run#no-}\": 0.0}}")") ;;
+    no-*) args=(--config "$(config "$run" "{\"weights\": {\"${kind#no-}\": 0.0}}")") ;;
     *) echo "unknown run $run" >&2; exit 2 ;;
   esac
   if [ ! -f "$out/models/$run/model.bpk" ]; then
-    "$bin" train --data "${train[@]}" --out "$out/models/$run" --epochs "$epochs" "${args[@]}" \
+    "$bin" train --data "${train[@]}" --out "$out/models/$run" --epochs "$epochs" --seed "$seed" "${args[@]}" \
       > "$out/$run.log" 2>&1
   fi
   tail -n 1 "$out/$run.log"
