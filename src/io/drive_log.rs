@@ -14,9 +14,9 @@ use std::sync::Arc;
 use prost::Message as _;
 
 use super::foxglove::{self, FrameTransform, Quaternion, Timestamp, Vector3};
-use super::labelled::{encode_boxes, BOXES_FOXGLOVE, LABELS_ROS2};
+use super::labelled::{encode_boxes, LabelledMessage, BOXES_FOXGLOVE, LABELS_ROS2};
 use super::mcap_out::{McapOut, Schema};
-use super::packed::{encode_labelled, labelled_fields, LabelSource, PackedField, LABELLED_POINT_STEP};
+use super::packed::{LabelSource, PackedField};
 use super::ros;
 use super::scalar::Scalar;
 use super::wire::WireWriter;
@@ -151,19 +151,7 @@ impl DriveLogWriter {
                     segment: None,
                     semantic_score: None,
                 };
-                let fields = labelled_fields();
-                let n = frame.layout.input_points;
-                let w = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), LABELLED_POINT_STEP, n));
-                let data = ros::write_pointcloud2(
-                    w,
-                    frame.stamp_ns,
-                    &frame.frame_id,
-                    &fields,
-                    LABELLED_POINT_STEP,
-                    n,
-                    true,
-                    |d| encode_labelled(frame, labels, d),
-                );
+                let data = LabelledMessage::with_labels(frame, labels, true, true).to_vec();
                 let id = self
                     .out
                     .channel(&format!("{prefix}/truth/labels"), LABELS_ROS2, Some("truth-labels"))?;

@@ -43,17 +43,29 @@ pub const BOXES_FOXGLOVE: Schema = Schema {
 /// of [`len`](Self::len) bytes: a `Vec`, or a shared-memory buffer (the Zenoh sink).
 pub struct LabelledMessage<'a> {
     frame: &'a Frame,
+    labels: LabelSource<'a>,
     framed: FramedMessage,
 }
 
 impl<'a> LabelledMessage<'a> {
-    /// Lay out `frame`'s labelled cloud (ROS 2 CDR or Foxglove protobuf).
+    /// Lay out `frame`'s predictions (ROS 2 CDR or Foxglove protobuf), dense
+    /// where every input point was kept.
     pub fn new(frame: &'a Frame, ros2: bool) -> Self {
+        Self::with_labels(
+            frame,
+            LabelSource::predictions(frame),
+            ros2,
+            frame.layout.kept.is_none(),
+        )
+    }
+
+    /// Lay out `labels` of `frame` (the drive log's truth, say), with PointCloud2's
+    /// `is_dense` set to `dense` (Foxglove has no such field).
+    pub fn with_labels(frame: &'a Frame, labels: LabelSource<'a>, ros2: bool, dense: bool) -> Self {
         let fields = labelled_fields();
         let n = frame.layout.input_points;
         let framed = if ros2 {
             let writer = WireWriter::cdr(ros::pointcloud2_capacity(fields.len(), 0, 0));
-            let dense = frame.layout.kept.is_none();
             ros::pointcloud2_framed(
                 writer,
                 frame.stamp_ns,
@@ -66,7 +78,7 @@ impl<'a> LabelledMessage<'a> {
         } else {
             foxglove::pointcloud_framed(frame.stamp_ns, &frame.frame_id, &fields, LABELLED_POINT_STEP, n)
         };
-        Self { frame, framed }
+        Self { frame, labels, framed }
     }
 
     /// Bytes of the encoded message.
@@ -81,12 +93,19 @@ impl<'a> LabelledMessage<'a> {
 
     /// Encode into `out`, exactly [`len`](Self::len) bytes: header, then every point packed in place.
     pub fn write(&self, out: &mut [u8]) {
-        let labels = LabelSource::predictions(self.frame);
-        self.framed.write(out, |data| encode_labelled(self.frame, labels, data));
+        self.framed
+            .write(out, |data| encode_labelled(self.frame, self.labels, data));
+    }
+
+    /// The encoded message as a new `Vec`.
+    pub fn to_vec(&self) -> Vec<u8> {
+        self.framed
+            .to_vec(|data| encode_labelled(self.frame, self.labels, data))
     }
 }
 
-/// Encode a frame's labelled cloud in lidarflow's labelled layout (ROS 2 CDR or Foxglove protobuf).
+/// Encode a frame's labelled cloud in lidarflow's labelled layout (ROS 2 CDR or
+/// Foxglove protobuf) into `out`, reusing its allocation.
 pub fn encode_labels(frame: &Frame, ros2: bool, out: &mut Vec<u8>) {
     let message = LabelledMessage::new(frame, ros2);
     out.clear();
@@ -120,12 +139,18 @@ mod tests {
         frame
     }
 
+    /// The message written over a buffer of 0xAA, so that a byte left unwritten shows.
+    fn written_in_place(frame: &Frame, ros2: bool) -> Vec<u8> {
+        let message = LabelledMessage::new(frame, ros2);
+        let mut in_place = vec![0xAA; message.len()];
+        message.write(&mut in_place);
+        in_place
+    }
+
     #[test]
     fn laid_out_foxglove_bytes_equal_prost_encoding_the_whole_message() {
         let frame = labelled_frame();
-        let message = LabelledMessage::new(&frame, false);
-        let mut in_place = vec![0xAA; message.len()];
-        message.write(&mut in_place);
+        let in_place = written_in_place(&frame, false);
         let whole = foxglove::pointcloud(
             frame.stamp_ns,
             &frame.frame_id,
@@ -140,9 +165,7 @@ mod tests {
     #[test]
     fn laid_out_cdr_decodes_to_the_frame_it_came_from() {
         let frame = labelled_frame();
-        let message = LabelledMessage::new(&frame, true);
-        let mut in_place = vec![0xAA; message.len()];
-        message.write(&mut in_place);
+        let in_place = written_in_place(&frame, true);
         let mut grown = Vec::new();
         encode_labels(&frame, true, &mut grown);
         assert_eq!(in_place, grown);

@@ -113,20 +113,10 @@ pub struct TrainConfig {
     /// pseudo labels, or the truth with `full`); 0 = off, 0.5 = inverse square root.
     pub class_balance: f32,
     /// The image layout and input scaling (the sensor's field of view).
-    #[serde(default = "hdl64")]
     pub view: RangeView,
     /// Pseudo labels from the merged segments (true), or from the expansion's
     /// clusters alone (false: the ablation without the merge).
-    #[serde(default = "yes")]
     pub merge: bool,
-}
-
-fn hdl64() -> RangeView {
-    RangeView::HDL64
-}
-
-fn yes() -> bool {
-    true
 }
 
 impl Default for TrainConfig {

@@ -49,11 +49,7 @@ pub fn labelled_payload(frame: &Frame, ros2: bool, pool: Option<&ShmPool>) -> ZB
             message.write(&mut buffer);
             buffer.into()
         }
-        None => {
-            let mut out = vec![0u8; message.len()];
-            message.write(&mut out);
-            out.into()
-        }
+        None => message.to_vec().into(),
     }
 }
 
