@@ -102,6 +102,17 @@ fn nms_keeps_the_best_of_each_overlapping_group_per_class() {
     let kept = nms(&[b(0.0, 0.6, 1), b(0.5, 0.9, 1), b(0.2, 0.8, 6), b(10.0, 0.3, 1)], 0.1);
     let got: Vec<(f32, u16)> = kept.iter().map(|k| (k.center[0], k.class)).collect();
     assert_eq!(got, vec![(0.5, 1), (0.2, 6), (10.0, 1)]);
+
+    // The first list outranks the second whatever the scores: the 0.9 box of
+    // the second loses to the 0.6 box it overlaps, its 0.95 box elsewhere and
+    // its box of another class stay, and the survivors come by falling score.
+    let kept = lidarflow::detect::nms_first_then(
+        &[b(0.0, 0.6, 1)],
+        &[b(0.5, 0.9, 1), b(20.0, 0.95, 1), b(0.2, 0.8, 6)],
+        0.1,
+    );
+    let got: Vec<(f32, u16)> = kept.iter().map(|k| (k.center[0], k.class)).collect();
+    assert_eq!(got, vec![(20.0, 1), (0.2, 6), (0.0, 1)]);
 }
 
 /// Points on the side faces and roof of `b`, spaced `step` metres, keeping
@@ -261,4 +272,86 @@ fn a_segment_of_two_parked_cars_is_split_where_its_footprint_has_a_gap() {
     assert_eq!(joined.len(), 1);
     let (none, stuff) = instances_of(&x, &y, &semantic, &segment, |_| false, InstanceConfig::default());
     assert!(stuff.is_empty() && none.iter().all(|&i| i == 0));
+}
+
+/// A frame of one car (its sampled surface, one segment, called car with
+/// score 0.8) and the given votes on every point.
+fn car_frame(car: &Box3, vote: lidarflow::frame::ObjectVote) -> lidarflow::Frame {
+    let mut points = lidarflow::PointCloud::with_capacity(1000);
+    for p in sample_surface(car, 0.1, false) {
+        points.push(p[0], p[1], p[2], 0.5);
+    }
+    let n = points.len();
+    let mut frame = lidarflow::Frame::new(0, 0, "velo_link", points);
+    let a = &mut frame.annotations;
+    a.semantic = Some(vec![1; n]);
+    a.semantic_score = Some(vec![0.8; n]);
+    a.segment = Some(vec![1; n]);
+    a.object_votes = Some(vec![vote; n]);
+    frame
+}
+
+#[test]
+fn detect_takes_fitted_learned_or_both_boxes_and_thins_both_by_nms() {
+    use lidarflow::detect::{annotate, BoxSource, DetectConfig};
+    use lidarflow::frame::ObjectVote;
+    let car = boxed([10.0, 5.0, 0.8], [4.2, 1.8, 1.55], 0.3);
+    let classes = lidarflow::ClassTable::default();
+    let run = |vote: ObjectVote, source: BoxSource| {
+        let mut frame = car_frame(&car, vote);
+        let config = DetectConfig {
+            source,
+            ..DetectConfig::default()
+        };
+        annotate(&mut frame, &config, &classes).unwrap();
+        frame.annotations.boxes
+    };
+    // The head votes, sure (0.95), for the car's own box; and elsewhere, unsure (0.6).
+    let on_car = ObjectVote {
+        objectness: 0.95,
+        center: car.center,
+        size: car.size,
+        yaw: car.yaw,
+    };
+    let away = ObjectVote {
+        objectness: 0.6,
+        center: [30.0, -4.0, 0.8],
+        ..on_car
+    };
+    let fitted = run(on_car, BoxSource::Fitted);
+    assert_eq!(fitted.len(), 1);
+    assert!(
+        (fitted[0].score - 0.8).abs() < 1e-4,
+        "a fitted box scores its points' class score: {fitted:?}"
+    );
+    let learned = run(on_car, BoxSource::Learned);
+    assert_eq!(learned.len(), 1);
+    assert!(
+        (learned[0].score - 0.95).abs() < 1e-4 && bev_iou(&learned[0], &car) > 0.999,
+        "{learned:?}"
+    );
+    // Both, on one object: the fitted box outranks the surer learned one.
+    let both = run(on_car, BoxSource::Both);
+    assert_eq!(both, fitted);
+    // Both, on two places: the two boxes, best first.
+    let both = run(away, BoxSource::Both);
+    assert_eq!(both.len(), 2, "{both:?}");
+    assert!((both[0].score - 0.8).abs() < 1e-4 && (both[1].center[0] - 30.0).abs() < 1e-4);
+    let surer_elsewhere = run(
+        ObjectVote {
+            objectness: 0.95,
+            ..away
+        },
+        BoxSource::Both,
+    );
+    assert!(
+        (surer_elsewhere[0].center[0] - 30.0).abs() < 1e-3,
+        "by falling score: {surer_elsewhere:?}"
+    );
+    // Votes below the objectness threshold make no learned box.
+    let unsure = ObjectVote {
+        objectness: 0.4,
+        ..on_car
+    };
+    assert!(run(unsure, BoxSource::Learned).is_empty());
 }

@@ -66,6 +66,35 @@ fn the_shipped_model_labels_every_point_of_a_held_out_drive_far_above_its_clicks
 }
 
 #[test]
+fn the_shipped_detection_model_boxes_the_cars_of_a_held_out_drive_from_its_votes() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    let out = dir.path().join("boxes.mcap");
+    // Seed 7: models/sim-range-det-20 trained on seeds 300-315, on pseudo boxes only.
+    drive_log(&log, 7, 3, 20);
+    let report = replay(&[
+        format!("source.path={}", log.display()),
+        format!("sink.path={}", out.display()),
+        format!("rerun.save={}", dir.path().join("r.rrd").display()),
+        "segment.model=models/sim-range-det-20".into(),
+        "detect.boxes=learned".into(),
+    ])
+    .unwrap();
+    assert!(report.error.is_none(), "{:?}", report.error);
+    let eval = evaluate_logs(&out, &log, "/lidarflow/labels", &ClassTable::default()).unwrap();
+    let car = &eval.boxes["car"];
+    // Measured when it shipped: 24 of the 51 counted cars found at bird's-eye IoU 0.5 (docs/results.md).
+    let recall = car.bev_recall50.unwrap();
+    assert!(recall >= 0.35, "car BEV recall@0.5 {recall} of {} cars", car.truth);
+    assert!(
+        car.predicted < 4 * car.truth,
+        "{} boxes for {} cars",
+        car.predicted,
+        car.truth
+    );
+}
+
+#[test]
 fn a_missing_model_is_named_before_anything_runs() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("drive.mcap");
@@ -118,4 +147,31 @@ fn training_on_a_log_without_clicks_names_the_frame_and_the_fix() {
     // Resampling from the log's truth gives the frame its clicks.
     let frames = load(&spec(Some(20)), &FrontEnd::default(), |_| {}).unwrap();
     assert_eq!(frames[0].weak.len(), 20);
+}
+
+#[test]
+fn learned_boxes_from_a_model_without_the_detection_head_say_how_to_get_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    let out = dir.path().join("o.mcap");
+    drive_log(&log, 10, 2, 20);
+    let report = replay(&[
+        format!("source.path={}", log.display()),
+        format!("sink.path={}", out.display()),
+        format!("rerun.save={}", dir.path().join("r.rrd").display()),
+        "detect.boxes=learned".into(),
+    ])
+    .unwrap();
+    let message = report.error.map(|e| e.to_string()).unwrap_or_default();
+    assert!(
+        message.contains("detect") && message.contains("--task detect") && message.contains("fitted"),
+        "{message}"
+    );
+    // The output log that was started is finished (its summary written), not left truncated.
+    let bytes = std::fs::read(&out).unwrap();
+    assert!(
+        mcap::Summary::read(&bytes).unwrap().is_some(),
+        "no summary in {}",
+        out.display()
+    );
 }

@@ -33,13 +33,15 @@ def pipeline_without_viewer(replay: pathlib.Path) -> str:
     return "".join(n for n in nodes if 'op = "rerun-sink"' not in n)
 
 
-def evaluate(binary, pipeline, model, log, work):
-    name = f"{pathlib.Path(model).name}-{pathlib.Path(log).stem}"
+def evaluate(binary, pipeline, model, log, work, sets=(), tag=""):
+    """Run `pipeline` on `log` with `segment.model` and the `--set` overrides `sets`, then `lidarflow eval`."""
+    name = f"{pathlib.Path(model).name}{tag}-{pathlib.Path(log).stem}"
     out = work / f"{name}.mcap"
     report = work / f"{name}.json"
+    overrides = [a for s in sets for a in ("--set", s)]
     subprocess.run(
         [binary, "run", str(pipeline), "--no-progress", "--set", f"source.path={log}",
-         "--set", f"sink.path={out}", "--set", f"segment.model={model}"],
+         "--set", f"sink.path={out}", "--set", f"segment.model={model}", *overrides],
         check=True, stdout=subprocess.DEVNULL)
     subprocess.run([binary, "eval", "--pred", str(out), "--truth", str(log), "--json", str(report)],
                    check=True, stdout=subprocess.DEVNULL)
@@ -61,11 +63,12 @@ def pooled(confusions):
     return sum(iou.values()) / len(iou), iou
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def table_setup(description, default_work):
+    """The arguments of a models × logs table, its work folder, and the replay pipeline it runs."""
+    ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--models", nargs="+", required=True)
     ap.add_argument("--logs", nargs="+", required=True)
-    ap.add_argument("--work", default="out/segment-table")
+    ap.add_argument("--work", default=default_work)
     ap.add_argument("--binary", default="lidarflow")
     ap.add_argument("--replay", default="pipelines/replay.toml")
     args = ap.parse_args()
@@ -73,6 +76,11 @@ def main():
     work.mkdir(parents=True, exist_ok=True)
     pipeline = work / "replay-eval.toml"
     pipeline.write_text(pipeline_without_viewer(pathlib.Path(args.replay)))
+    return args, work, pipeline
+
+
+def main():
+    args, work, pipeline = table_setup(__doc__, "out/segment-table")
     rows = []
     for model in args.models:
         reports = [evaluate(args.binary, pipeline, model, log, work) for log in args.logs]

@@ -13,6 +13,7 @@ use lidarflow::frame::{ClassTable, Frame};
 use lidarflow::geometry::GeometryConfig;
 use lidarflow::learn::cpu_device;
 use lidarflow::learn::dataset::{load, DataSpec, FrontEnd, TrainingFrame};
+use lidarflow::learn::detection::{votes_of_points, PixelRays};
 use lidarflow::learn::model::{ModelCard, SegmentModel};
 use lidarflow::learn::range_image::RangeView;
 use lidarflow::learn::range_net::RangeNetConfig;
@@ -66,7 +67,7 @@ pub fn run(b: &SegmentBench) -> Result<String> {
     );
     let mut out = format!(
         "segment inference, {source} ({} points), {} threads, median of {}\n\
-         | backend | image + features ms | network ms | labels to points ms | total ms |\n|---|---|---|---|---|\n",
+         | backend | image + features ms | network ms | labels (and votes) to points ms | total ms |\n|---|---|---|---|---|\n",
         frame.points.len(),
         rayon::current_num_threads(),
         b.runs
@@ -83,10 +84,16 @@ pub fn run(b: &SegmentBench) -> Result<String> {
             let image = model.card.view.project(&frame.points, frame.sensor_origin);
             let features = image.features(&frame.points, Some(&normals), Some(&curvature));
             let t1 = Instant::now();
-            let (class, score) = model.classify_pixels(&image, features);
+            let pixels = model.classify_pixels(&image, features);
             let t2 = Instant::now();
-            let labels = image.labels_to_points(&class, &score, model.card.vote);
+            let labels = image.labels_to_points(&pixels.class, &pixels.score, model.card.vote);
+            // A model with the detection head also turns its output into each point's vote.
+            let votes = pixels
+                .detection
+                .as_deref()
+                .map(|d| votes_of_points(d, &image, &PixelRays::of(&image, &frame.points)));
             let t3 = Instant::now();
+            assert!(votes.is_none_or(|v| v.len() == frame.points.len()));
             assert_eq!(labels.0.len(), frame.points.len());
             if run > 0 {
                 // The first run warms the backend's allocator and kernels up.
@@ -155,7 +162,7 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
             .ok_or_else(|| lidarflow::Error::msg(format!("{}: no per-point truth", frame.origin)))?;
         let distributions = cluster_distributions(&model.net, &device, frame);
         for (k, &a) in weights.iter().enumerate() {
-            frame.regrow(&front.merge, &distributions, a);
+            frame.regrow(&front, &distributions, a);
             let (coverage, precision) = pseudo_label_quality(&frame.pseudo_labels(), &truth);
             sums[k].0 += coverage;
             sums[k].1 += precision;

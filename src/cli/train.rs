@@ -6,11 +6,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use lidarflow::detect::DetectConfig;
 use lidarflow::error::{Error, Result};
 use lidarflow::learn::cpu_device;
 use lidarflow::learn::dataset::{load, log_name, DataSpec, FrontEnd};
 use lidarflow::learn::model::{ModelCard, SegmentModel};
-use lidarflow::learn::train::{StepLosses, TrainConfig, TrainObserver, Trainer};
+use lidarflow::learn::train::{StepLosses, Task, TrainConfig, TrainObserver, Trainer};
 use lidarflow::merge::MergeConfig;
 use lidarflow::ClassTable;
 
@@ -26,9 +27,19 @@ pub struct TrainArgs {
     /// Backbone: range (the range-view U-Net).
     #[arg(long, default_value = "range")]
     pub backbone: String,
-    /// Train on every truth label: the fully supervised reference.
+    /// Train on every truth label: the fully supervised reference (with
+    /// `--task detect`, on the truth's boxes too).
     #[arg(long)]
     pub full: bool,
+    /// segment: the segmentation network; detect: with the detection head,
+    /// trained on pseudo boxes fitted to the merged segments (never the truth's
+    /// boxes, unless --full).
+    #[arg(long, value_parser = ["segment", "detect"])]
+    pub task: Option<String>,
+    /// Start from this model directory's weights (same backbone and class
+    /// table; its widths and image layout are kept) instead of fresh ones.
+    #[arg(long, value_name = "MODEL_DIR")]
+    pub init: Option<PathBuf>,
     /// Passes over the frames (default: the config's, 12).
     #[arg(long)]
     pub epochs: Option<usize>,
@@ -153,7 +164,21 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if let Some(s) = args.seed {
         config.seed = s;
     }
+    if let Some(task) = &args.task {
+        config.task = if task == "detect" { Task::Detect } else { Task::Segment };
+    }
     let classes = ClassTable::default();
+    let start = args
+        .init
+        .as_deref()
+        .map(|dir| -> Result<ModelCard> {
+            let card = SegmentModel::load(dir, &cpu_device("flex")?, &classes)?.card;
+            // The weights fix the shape and the image they were trained on.
+            config.widths = card.net.widths.clone();
+            config.view = card.view;
+            Ok(card)
+        })
+        .transpose()?;
     let front = FrontEnd {
         view: config.view,
         merge: if config.merge {
@@ -161,6 +186,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         } else {
             MergeConfig::none()
         },
+        detect: (config.task == Task::Detect).then(DetectConfig::default),
+        classes: classes.clone(),
         ..FrontEnd::default()
     };
     let spec = DataSpec {
@@ -181,6 +208,38 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     loading.finish_and_clear();
     let prepared = started.elapsed().as_secs_f64();
     eprintln!("{} frames prepared in {prepared:.0} s", frames.len());
+    if config.task == Task::Detect {
+        if config.full {
+            if let Some(f) = frames.iter().find(|f| f.truth_objects.is_none()) {
+                return Err(Error::msg(format!(
+                    "{}: --full --task detect trains on the truth's boxes and per-point instances, and this frame \
+                     has no instance column in its truth",
+                    f.origin
+                )));
+            }
+        }
+        let objects = |f: &lidarflow::learn::dataset::TrainingFrame| {
+            if config.full {
+                f.truth_objects.as_ref()
+            } else {
+                f.pseudo_objects.as_ref()
+            }
+            .map_or(0, |o| o.boxes.len())
+        };
+        let boxes: usize = frames.iter().map(objects).sum();
+        eprintln!(
+            "{boxes} {} boxes to train the detection head on ({:.1} per frame)",
+            if config.full { "truth" } else { "pseudo" },
+            boxes as f64 / frames.len().max(1) as f64
+        );
+        if let Some(q) = lidarflow::learn::train::pseudo_box_quality(&frames).filter(|_| !config.full) {
+            eprintln!(
+                "pseudo boxes against the logs' truth boxes (bird's-eye IoU ≥ 0.5, same class): {} of {} pseudo \
+                 boxes on one, {} of {} truth boxes found (most truth boxes hold no click)",
+                q.matched, q.pseudo, q.found, q.truth
+            );
+        }
+    }
     if let Some((c, p)) = lidarflow::learn::train::pseudo_quality(&frames) {
         eprintln!(
             "pseudo labels of the merge (geometry only): coverage {c:.3}, precision {p:.3} against the logs' truth"
@@ -218,6 +277,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     let device = cpu_device(&args.backend)?;
     let mut trainer = Trainer::new(config.clone(), &classes, &device);
+    if let (Some(card), Some(dir)) = (&start, &args.init) {
+        trainer.start_from(&card.net, &lidarflow::learn::model::weights_path(dir))?;
+    }
     let training = Instant::now();
     trainer.run(&mut frames, &front, &mut report);
     report.bar.finish();
@@ -235,6 +297,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     training_record["stride"] = spec.stride.into();
     training_record["resampled_labels"] = serde_json::to_value(spec.resample).expect("serialises");
     training_record["backend"] = args.backend.clone().into();
+    training_record["init"] = args.init.as_ref().map(|d| d.display().to_string()).into();
     training_record["seconds"] = seconds.round().into();
     let model = SegmentModel {
         card: ModelCard::range(

@@ -18,3 +18,18 @@ pub fn nms(boxes: &[Box3], threshold: f64) -> Vec<Box3> {
     }
     kept
 }
+
+/// NMS over two lists where every box of `first` outranks every box of
+/// `then` (within each list, the higher score first): a box of `then` is kept
+/// only where no kept box of its class overlaps it by more than `threshold`.
+/// Survivors by falling score.
+pub fn nms_first_then(first: &[Box3], then: &[Box3], threshold: f64) -> Vec<Box3> {
+    let mut kept = nms(first, threshold);
+    for b in nms(then, threshold) {
+        if kept.iter().all(|k| k.class != b.class || bev_iou(k, &b) <= threshold) {
+            kept.push(b);
+        }
+    }
+    kept.sort_by(|a, b| b.score.total_cmp(&a.score));
+    kept
+}

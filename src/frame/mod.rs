@@ -311,8 +311,26 @@ pub struct Annotations {
     /// Instance id per point, unique in the frame (0 = none): the merge stage's
     /// instance candidates, or a later stage's instances.
     pub instance: Option<Vec<u32>>,
+    /// The detection head's vote of each point (network stage, models trained
+    /// with `--task detect`): what `detect` groups into learned boxes. Not
+    /// carried across process edges (`segment` and `detect` run in one worker).
+    pub object_votes: Option<Vec<ObjectVote>>,
     /// Predicted boxes.
     pub boxes: Vec<Box3>,
+}
+
+/// One point's vote for the object it belongs to (VoteNet-style): how sure
+/// the network is that the point lies on an object, and that object's box.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ObjectVote {
+    /// Probability that the point belongs to an object, in [0, 1].
+    pub objectness: f32,
+    /// The object's centre, metres, in the cloud's coordinates.
+    pub center: [f32; 3],
+    /// The object's full extents (length ≥ width, height), metres.
+    pub size: [f32; 3],
+    /// The object's yaw about +z, radians, in [0, π) (a box is the same turned by π).
+    pub yaw: f32,
 }
 
 /// Which message ecosystem a frame came from, so sinks can answer in kind.

@@ -1,13 +1,15 @@
 //! Frames made ready for training: the geometric front end and the merge run
 //! once, the range image and its input features built, the targets laid out
 //! per pixel. The merge inputs are kept so that the pseudo labels can be
-//! grown again with the cluster network's class distributions.
+//! grown again with the cluster network's class distributions (and, for the
+//! detection head, boxed again).
 
 use std::path::{Path, PathBuf};
 
 use crate::cluster::ExpandConfig;
+use crate::detect::{fit_objects, DetectConfig};
 use crate::error::{Error, Result};
-use crate::frame::{Frame, PointCloud, WeakLabel};
+use crate::frame::{Box3, ClassTable, Frame, PointCloud, WeakLabel};
 use crate::geometry::GeometryConfig;
 use crate::io::mcap_reader::{McapReader, ReadOptions};
 use crate::merge::{MergeConfig, MergeInputs, Segmentation};
@@ -27,18 +29,34 @@ pub struct FrontEnd {
     pub merge: MergeConfig,
     /// The image layout.
     pub view: RangeView,
+    /// Pseudo boxes for the detection head (`--task detect`): how the merged
+    /// segments of pseudo-labelled thing classes are boxed. `None`: no boxes.
+    pub detect: Option<DetectConfig>,
+    /// The class table (which classes are things, their typical sizes).
+    pub classes: ClassTable,
 }
 
 impl Default for FrontEnd {
-    /// The outdoor profiles of `pipelines/replay.toml` and an HDL-64 image.
+    /// The outdoor profiles of `pipelines/replay.toml`, an HDL-64 image, no boxes.
     fn default() -> Self {
         Self {
             geometry: GeometryConfig::default(),
             expand: ExpandConfig::OUTDOOR,
             merge: MergeConfig::outdoor(),
             view: RangeView::HDL64,
+            detect: None,
+            classes: ClassTable::default(),
         }
     }
+}
+
+/// Objects of a frame: an instance id per point (0 = none) and the boxes naming them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Objects {
+    /// Instance id per point.
+    pub instance: Vec<u32>,
+    /// One box per instance (`Box3::instance`).
+    pub boxes: Vec<Box3>,
 }
 
 /// One frame ready for training.
@@ -66,6 +84,11 @@ pub struct TrainingFrame {
     pub merge: MergeInputs,
     /// The current segmentation of the clusters.
     pub segmentation: Segmentation,
+    /// The log's truth objects, when it has per-point instances (`--full --task detect` trains on them).
+    pub truth_objects: Option<Objects>,
+    /// Pseudo objects: boxes fitted to the merged segments the pseudo labels
+    /// call a thing class (when the front end boxes them).
+    pub pseudo_objects: Option<Objects>,
 }
 
 impl TrainingFrame {
@@ -80,7 +103,13 @@ impl TrainingFrame {
         let normals = a.normals.unwrap_or_default();
         let curvature = a.curvature.unwrap_or_default();
         let features = image.features(&frame.points, Some(&normals), Some(&curvature));
-        Ok(Self {
+        let truth_objects = frame.truth.as_ref().and_then(|t| {
+            Some(Objects {
+                instance: t.instance.clone()?,
+                boxes: t.boxes.clone(),
+            })
+        });
+        let mut out = Self {
             origin,
             truth: frame.truth.and_then(|t| t.semantic),
             points: frame.points,
@@ -92,7 +121,27 @@ impl TrainingFrame {
             cluster: a.cluster.unwrap_or_default(),
             merge,
             segmentation,
-        })
+            truth_objects,
+            pseudo_objects: None,
+        };
+        out.fit_pseudo_boxes(front);
+        Ok(out)
+    }
+
+    /// Fit the pseudo boxes again to the current segments (when `front` boxes them).
+    fn fit_pseudo_boxes(&mut self, front: &FrontEnd) {
+        let Some(detect) = &front.detect else {
+            return;
+        };
+        let (instance, boxes) = fit_objects(
+            &self.points,
+            &self.pseudo_labels(),
+            &self.segments(),
+            None,
+            detect,
+            &front.classes,
+        );
+        self.pseudo_objects = Some(Objects { instance, boxes });
     }
 
     /// The pseudo label of each point: its segment's weak label, 0 where none.
@@ -114,11 +163,13 @@ impl TrainingFrame {
             .collect()
     }
 
-    /// Grow the segments again, M_seg reading `classes` with weight `a`.
-    pub fn regrow(&mut self, merge: &MergeConfig, classes: &[Vec<f32>], a: f32) {
-        let mut config = merge.clone();
+    /// Grow the segments again, M_seg reading `classes` with weight `a`, and
+    /// box them again where `front` boxes them.
+    pub fn regrow(&mut self, front: &FrontEnd, classes: &[Vec<f32>], a: f32) {
+        let mut config = front.merge.clone();
         config.similarity.semantic_weight = a;
         self.segmentation = self.merge.grow(&config, Some(classes));
+        self.fit_pseudo_boxes(front);
     }
 
     /// Pixels holding a weak label, with its class: `(pixel, class id)`.

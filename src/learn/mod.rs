@@ -4,8 +4,10 @@
 //! [`range_image`] lays a cloud out as a rings × azimuth image and takes
 //! labels back to every point; [`range_net`] is the `range` backbone, a conv2d
 //! U-Net with the paper's reconstruction attention, presence and cluster
-//! heads; [`losses`] holds the loss functions; [`dataset`] runs the front end
-//! over drive logs into training frames; [`train`] is the trainer with the six
+//! heads, and a detection head when trained for it; [`detection`] encodes
+//! boxes for that head and holds its losses; [`losses`] holds the loss
+//! functions; [`dataset`] runs the front end over drive logs into training
+//! frames; [`train`] is the trainer with the six
 //! losses and the pseudo-label refresh through the merge; [`model`] saves,
 //! loads and runs a trained model.
 //!
@@ -13,6 +15,7 @@
 //! never predicted).
 
 pub mod dataset;
+pub mod detection;
 pub mod losses;
 pub mod model;
 pub mod range_image;

@@ -1,7 +1,8 @@
 //! A trained model on disk and in use: `model.bpk` (burn's burnpack record of
 //! the weights) beside `model.json` (what the weights need: backbone, shape,
 //! image layout, class table, and what they were trained on), and inference
-//! from a cloud to per-point classes and scores.
+//! from a cloud to per-point classes and scores (and, for a model with the
+//! detection head, per-point votes).
 
 use std::path::{Path, PathBuf};
 
@@ -9,10 +10,11 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use super::detection::{self, PixelRays};
 use super::range_image::{RangeImage, RangeView, Vote, INPUT_CHANNELS};
 use super::range_net::{RangeNet, RangeNetConfig};
 use crate::error::{Error, Result};
-use crate::frame::{ClassTable, PointCloud, UNLABELLED};
+use crate::frame::{ClassTable, ObjectVote, PointCloud, UNLABELLED};
 
 /// The format tag of `model.json`.
 pub const FORMAT: &str = "lidarflow-model/1";
@@ -56,6 +58,19 @@ pub struct Prediction {
     pub semantic: Vec<u16>,
     /// Softmax probability of that class.
     pub score: Vec<f32>,
+    /// The detection head's vote per point, when the model has the head.
+    pub votes: Option<Vec<ObjectVote>>,
+}
+
+/// What the network says of each pixel of an image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PixelPrediction {
+    /// Class per pixel (0 on empty pixels).
+    pub class: Vec<u16>,
+    /// Softmax probability of that class.
+    pub score: Vec<f32>,
+    /// The detection head's output `[detection::CHANNELS, pixels]`, channel-major, when the model has the head.
+    pub detection: Option<Vec<f32>>,
 }
 
 /// The weights file of a model directory.
@@ -163,9 +178,13 @@ impl SegmentModel {
         )
     }
 
-    /// Class and probability per pixel of an image (class 0 on empty pixels), from P_out.
-    pub fn classify_pixels(&self, image: &RangeImage, features: Vec<f32>) -> (Vec<u16>, Vec<f32>) {
+    /// Class and probability per pixel of an image (class 0 on empty pixels),
+    /// from P_out, and the detection head's output where there is one.
+    pub fn classify_pixels(&self, image: &RangeImage, features: Vec<f32>) -> PixelPrediction {
         let out = self.net.forward(self.input(features), 0);
+        let detection = out
+            .detection
+            .map(|d| d.into_data().try_into_vec::<f32>().expect("float detection output"));
         let classes = self.card.net.classes;
         let logits: Vec<f32> = out.logits.into_data().try_into_vec::<f32>().expect("float logits");
         let plane = image.view.pixels();
@@ -186,7 +205,11 @@ impl SegmentModel {
             class[p] = best as u16 + 1;
             score[p] = 1.0 / sum;
         }
-        (class, score)
+        PixelPrediction {
+            class,
+            score,
+            detection,
+        }
     }
 
     /// Classes and scores for every point of `points`, seen from a sensor at `origin`.
@@ -199,8 +222,11 @@ impl SegmentModel {
     ) -> Prediction {
         let image = self.card.view.project(points, origin);
         let features = image.features(points, normals, curvature);
-        let (class, score) = self.classify_pixels(&image, features);
-        let (semantic, score) = image.labels_to_points(&class, &score, self.card.vote);
-        Prediction { semantic, score }
+        let pixels = self.classify_pixels(&image, features);
+        let (semantic, score) = image.labels_to_points(&pixels.class, &pixels.score, self.card.vote);
+        let votes = pixels
+            .detection
+            .map(|d| detection::votes_of_points(&d, &image, &PixelRays::of(&image, points)));
+        Prediction { semantic, score, votes }
     }
 }

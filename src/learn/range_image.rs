@@ -13,6 +13,10 @@ pub const NONE: u32 = u32::MAX;
 
 /// Input channels per pixel: range, x, y, z, intensity, normal (3), curvature, occupied.
 pub const INPUT_CHANNELS: usize = 10;
+/// Input channel of the sensor-relative x (y follows it).
+pub const FEATURE_X: usize = 1;
+/// Input channel of the normal's x (y and z follow it).
+pub const FEATURE_NORMAL: usize = 5;
 
 /// How clouds are laid out as images, and how their intensity is scaled into
 /// the network's input.

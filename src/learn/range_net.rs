@@ -9,7 +9,8 @@
 //! through the same decoder as one batch, giving P_out and P'_out. Heads: 1 × 1
 //! per-pixel logits, the last decoder features as per-pixel embeddings, a
 //! max-pooled scene class-presence head, and the cluster head that turns an
-//! embedding averaged over a cluster into cluster logits.
+//! embedding averaged over a cluster into cluster logits. Trained with
+//! `--task detect`, a detection head over the same features as well.
 
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
@@ -17,7 +18,7 @@ use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::{activation, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::range_image::INPUT_CHANNELS;
+use super::range_image::{FEATURE_NORMAL, FEATURE_X, INPUT_CHANNELS};
 
 /// Shape of a [`RangeNet`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -28,6 +29,9 @@ pub struct RangeNetConfig {
     pub classes: usize,
     /// Width of the attention's queries and keys.
     pub attention: usize,
+    /// With the detection head (models trained with `--task detect`).
+    #[serde(default)]
+    pub detection: bool,
 }
 
 impl RangeNetConfig {
@@ -37,6 +41,7 @@ impl RangeNetConfig {
             widths: vec![16, 32, 64, 64],
             classes,
             attention: 32,
+            detection: false,
         }
     }
 
@@ -73,8 +78,61 @@ impl RangeNetConfig {
             head: conv(w[0], self.classes, 1, 1),
             presence: LinearConfig::new(bottom, self.classes).init(device),
             cluster_head: LinearConfig::new(w[0], self.classes).init(device),
+            detection: self.detection.then(|| DetectionHead::new(w[0], device)),
         }
     }
+}
+
+/// The detection head over the last decoder features and each pixel's normal
+/// in its ray's frame: a 3 × 3 convolution, then 1 × 1 to the channels of
+/// [`super::detection`] (objectness, centre offsets, log sizes, yaw bins and
+/// residuals).
+///
+/// The head regresses the centre in the ray's frame (along, across), and the
+/// visible face's normal turned into that frame says where behind the face the
+/// centre lies; the backbone sees normals only in the sensor's frame, where
+/// turning them by the azimuth is a product its convolutions would have to
+/// learn.
+#[derive(Module, Debug)]
+pub struct DetectionHead {
+    hidden: Conv2d,
+    out: Conv2d,
+}
+
+impl DetectionHead {
+    fn new(channels: usize, device: &Device) -> Self {
+        Self {
+            hidden: Conv2dConfig::new([channels + RAY_NORMAL_CHANNELS, channels], [3, 3])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .init(device),
+            out: Conv2dConfig::new([channels, super::detection::CHANNELS], [1, 1]).init(device),
+        }
+    }
+
+    /// `features` `[batch, channels, rows, cols]` of the images `input`.
+    fn forward(&self, features: Tensor<4>, input: &Tensor<4>) -> Tensor<4> {
+        let x = Tensor::cat(vec![features, ray_frame_normal(input)], 1);
+        self.out.forward(activation::relu(self.hidden.forward(x)))
+    }
+}
+
+/// Components of the normal the head sees: along and across the ray.
+const RAY_NORMAL_CHANNELS: usize = 2;
+
+/// The normal of each pixel of `input` (`[batch, INPUT_CHANNELS, rows, cols]`)
+/// along its ray (horizontal, from the sensor) and across it (to the left).
+fn ray_frame_normal(input: &Tensor<4>) -> Tensor<4> {
+    let channel = |c: usize| input.clone().narrow(1, c, 1);
+    let (x, y) = (channel(FEATURE_X), channel(FEATURE_X + 1));
+    let reach = (x.clone().powf_scalar(2.0) + y.clone().powf_scalar(2.0))
+        .sqrt()
+        .clamp_min(1e-6);
+    let (cos, sin) = (x / reach.clone(), y / reach);
+    let (nx, ny) = (channel(FEATURE_NORMAL), channel(FEATURE_NORMAL + 1));
+    Tensor::cat(
+        vec![nx.clone() * cos.clone() + ny.clone() * sin.clone(), ny * cos - nx * sin],
+        1,
+    )
 }
 
 /// Two 3 × 3 convolutions with a residual connection.
@@ -103,6 +161,7 @@ pub struct RangeNet {
     head: Conv2d,
     presence: Linear,
     cluster_head: Linear,
+    detection: Option<DetectionHead>,
 }
 
 /// What one forward pass gives.
@@ -116,6 +175,8 @@ pub struct RangeOutput {
     pub embedding: Tensor<4>,
     /// Scene class-presence logits `[batch, classes]`.
     pub presence: Tensor<2>,
+    /// The detection head's output `[batch, detection::CHANNELS, rows, cols]`, when the network has one.
+    pub detection: Option<Tensor<4>>,
 }
 
 impl RangeNet {
@@ -123,7 +184,7 @@ impl RangeNet {
     /// divisible by 2^(levels − 1)); P'_out is decoded for the first
     /// `reconstruct` images of the batch (0: none, as at inference).
     pub fn forward(&self, input: Tensor<4>, reconstruct: usize) -> RangeOutput {
-        let mut x = activation::relu(self.stem.forward(input));
+        let mut x = activation::relu(self.stem.forward(input.clone()));
         let mut skips = Vec::with_capacity(self.encoder.len());
         for (level, block) in self.encoder.iter().enumerate() {
             if level > 0 {
@@ -157,6 +218,16 @@ impl RangeNet {
             x = activation::relu(conv.forward(Tensor::cat(vec![upsample(x), skip], 1)));
         }
         let logits = self.head.forward(x.clone());
+        let detection = self.detection.as_ref().map(|head| {
+            head.forward(
+                if reconstruct > 0 {
+                    x.clone().narrow(0, 0, batch)
+                } else {
+                    x.clone()
+                },
+                &input,
+            )
+        });
         let (logits, reconstructed, embedding) = if reconstruct > 0 {
             (
                 logits.clone().narrow(0, 0, batch),
@@ -171,7 +242,18 @@ impl RangeNet {
             reconstructed,
             embedding,
             presence,
+            detection,
         }
+    }
+
+    /// This network with a fresh detection head on `device` (to train one on a
+    /// segmentation model's weights); unchanged if it has one.
+    pub fn with_detection_head(mut self, device: &Device) -> Self {
+        if self.detection.is_none() {
+            let channels = self.head.weight.val().dims()[1];
+            self.detection = Some(DetectionHead::new(channels, device));
+        }
+        self
     }
 
     /// The reconstruction module's self-attention over the bottom's pixels.
@@ -200,4 +282,30 @@ fn upsample(x: Tensor<4>) -> Tensor<4> {
     x.reshape([b, c, h, 1, w, 1])
         .expand([b, c, h, 2, w, 2])
         .reshape([b, c, 2 * h, 2 * w])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::TensorData;
+
+    #[test]
+    fn the_head_sees_normals_in_the_frame_of_their_ray() {
+        // Two pixels: a point straight left of the sensor (0, 10) on a wall
+        // facing it (normal −y), and one straight ahead (10, 0) on a wall
+        // seen edge-on (normal +y).
+        let mut data = vec![0f32; INPUT_CHANNELS * 2];
+        let mut set = |c: usize, p: usize, v: f32| data[c * 2 + p] = v;
+        set(FEATURE_X + 1, 0, 10.0 / 50.0);
+        set(FEATURE_NORMAL + 1, 0, -1.0);
+        set(FEATURE_X, 1, 10.0 / 50.0);
+        set(FEATURE_NORMAL + 1, 1, 1.0);
+        let input = Tensor::<4>::from_data(TensorData::new(data, [1, INPUT_CHANNELS, 1, 2]), &Device::flex());
+        let turned: Vec<f32> = ray_frame_normal(&input).into_data().try_into_vec::<f32>().expect("f32");
+        // Channel-major: along (pixel 0, pixel 1), then across.
+        let expected = [-1.0, 0.0, 0.0, 1.0];
+        for (got, want) in turned.iter().zip(expected) {
+            assert!((got - want).abs() < 1e-6, "{turned:?}");
+        }
+    }
 }

@@ -2,6 +2,8 @@
 //! copy per step, the six losses, Adam with step decay, and the pseudo labels
 //! grown again through the merge with the cluster network's class
 //! distributions every few epochs, the semantic weight rising as training goes.
+//! With [`Task::Detect`] the detection head trains beside them on the pseudo
+//! boxes fitted to the merged segments (the truth's boxes with `full`).
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -9,10 +11,11 @@ use burn::tensor::{activation, Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use super::dataset::{presence, FrontEnd, TrainingFrame};
+use super::detection::{self, detection_losses, DetectionTargets, PixelRays};
 use super::losses::{binary_cross_entropy, cross_entropy, js_divergence, one_hot, weighted_one_hot};
 use super::range_image::{RangeImage, RangeView, INPUT_CHANNELS, NONE};
 use super::range_net::{RangeNet, RangeNetConfig};
-use crate::frame::{ClassTable, PointCloud};
+use crate::frame::{Box3, ClassTable, PointCloud};
 use crate::rng::Rng;
 
 /// One number per loss: its weight in [`TrainConfig::weights`] (0 switches it
@@ -31,6 +34,11 @@ pub struct LossTerms {
     pub att: f32,
     /// L_WSL: CE of P'_out on the pseudo labels.
     pub wsl: f32,
+    /// The detection head's VoteNet terms (`--task detect`): objectness, centre
+    /// offsets, sizes and yaw against the pseudo boxes (truth boxes with `full`).
+    pub det: f32,
+    /// L_Dice (`--task detect`): the predicted object masks against the instance segments.
+    pub dice: f32,
 }
 
 impl LossTerms {
@@ -43,11 +51,13 @@ impl LossTerms {
             rec: v,
             att: v,
             wsl: v,
+            det: v,
+            dice: v,
         }
     }
 
     /// The terms by name, in CSV order.
-    pub fn named(&self) -> [(&'static str, f32); 6] {
+    pub fn named(&self) -> [(&'static str, f32); 8] {
         [
             ("cls", self.cls),
             ("clus", self.clus),
@@ -55,6 +65,8 @@ impl LossTerms {
             ("rec", self.rec),
             ("att", self.att),
             ("wsl", self.wsl),
+            ("det", self.det),
+            ("dice", self.dice),
         ]
     }
 }
@@ -81,6 +93,17 @@ impl Default for Augment {
             drop: 0.1,
         }
     }
+}
+
+/// What a run trains the network for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Task {
+    /// Semantic segmentation: the six losses.
+    #[default]
+    Segment,
+    /// Segmentation and the detection head: L_Det = L_Seg,2 + the head's terms + L_Dice.
+    Detect,
 }
 
 /// Everything a training run reads besides its data.
@@ -117,6 +140,8 @@ pub struct TrainConfig {
     /// Pseudo labels from the merged segments (true), or from the expansion's
     /// clusters alone (false: the ablation without the merge).
     pub merge: bool,
+    /// Segmentation alone, or with the detection head.
+    pub task: Task,
 }
 
 impl Default for TrainConfig {
@@ -136,6 +161,7 @@ impl Default for TrainConfig {
             class_balance: 0.5,
             view: RangeView::HDL64,
             merge: true,
+            task: Task::Segment,
         }
     }
 }
@@ -145,6 +171,7 @@ impl TrainConfig {
     pub fn net(&self, classes: usize) -> RangeNetConfig {
         RangeNetConfig {
             widths: self.widths.clone(),
+            detection: self.task == Task::Detect,
             ..RangeNetConfig::small(classes)
         }
     }
@@ -176,7 +203,7 @@ impl Default for StepLosses {
 
 impl StepLosses {
     /// CSV header of [`StepLosses::csv`].
-    pub const CSV_HEADER: &'static str = "total,cls,clus,aug,rec,att,wsl";
+    pub const CSV_HEADER: &'static str = "total,cls,clus,aug,rec,att,wsl,det,dice";
 
     /// The values as one CSV row.
     pub fn csv(&self) -> String {
@@ -208,6 +235,9 @@ pub struct Trainer {
     device: Device,
     inference: Device,
     classes: usize,
+    /// Thing classes by class id.
+    things: Vec<bool>,
+    shape: RangeNetConfig,
     optimiser: burn::optim::ModuleOptimizer,
     rng: Rng,
     steps: usize,
@@ -219,7 +249,8 @@ impl Trainer {
     pub fn new(config: TrainConfig, classes: &ClassTable, device: &Device) -> Self {
         device.seed(config.seed);
         let train_device = device.clone().autodiff();
-        let net = config.net(classes.len() - 1).init(&train_device);
+        let shape = config.net(classes.len() - 1);
+        let net = shape.init(&train_device);
         Self {
             rng: Rng::new(config.seed, 0x7ea1),
             config,
@@ -227,6 +258,8 @@ impl Trainer {
             device: train_device,
             inference: device.clone(),
             classes: classes.len() - 1,
+            things: (0..classes.len()).map(|c| classes.is_thing(c as u16)).collect(),
+            shape,
             optimiser: AdamConfig::new().init(),
             steps: 0,
             class_weight: vec![1.0; classes.len() - 1],
@@ -265,7 +298,36 @@ impl Trainer {
 
     /// The network's shape.
     pub fn net_config(&self) -> RangeNetConfig {
-        self.config.net(self.classes)
+        self.shape.clone()
+    }
+
+    /// Start from a trained model's weights (`weights`, a network of `shape`)
+    /// instead of fresh ones; a run with `--task detect` adds a fresh detection
+    /// head where the model has none.
+    pub fn start_from(&mut self, shape: &RangeNetConfig, weights: &std::path::Path) -> crate::Result<()> {
+        if shape.classes != self.classes {
+            return Err(crate::Error::msg(format!(
+                "{}: a network of {} classes, this class table has {}",
+                weights.display(),
+                shape.classes,
+                self.classes
+            )));
+        }
+        let base = shape
+            .init(&self.device)
+            .try_load_file(weights)
+            .map_err(|e| crate::Error::msg(format!("{}: cannot load the weights: {e:?}", weights.display())))?;
+        let detect = self.config.task == Task::Detect;
+        self.net = if detect {
+            base.with_detection_head(&self.device)
+        } else {
+            base
+        };
+        self.shape = RangeNetConfig {
+            detection: detect || shape.detection,
+            ..shape.clone()
+        };
+        Ok(())
     }
 
     /// Steps taken.
@@ -293,7 +355,7 @@ impl Trainer {
                 let a = self.config.semantic_weight * (epoch + 1) as f32 / epochs as f32;
                 for frame in frames.iter_mut() {
                     let distributions = self.cluster_distributions(frame);
-                    frame.regrow(&front.merge, &distributions, a);
+                    frame.regrow(front, &distributions, a);
                 }
                 observer.refreshed(epoch, a, pseudo_quality(frames));
             }
@@ -337,6 +399,7 @@ impl Trainer {
         );
         let reconstruct = usize::from(w.rec > 0.0 || w.wsl > 0.0);
         let out = net.forward(input, reconstruct);
+        let detection = out.detection.clone();
         let logits = out.logits.reshape([2, c, plane]);
         let p_out = logits.clone().narrow(0, 0, 1).reshape([c, plane]);
         let mut terms: Vec<(f32, Tensor<1>, LossSlot)> = Vec::new();
@@ -406,6 +469,32 @@ impl Trainer {
                 let cluster_logits = net.cluster_logits(means).swap_dims(0, 1); // [c, l]
                 let target = one_hot(c, &labels.iter().map(|&k| Some(k)).collect::<Vec<_>>(), &self.device);
                 terms.push((w.clus, cross_entropy(cluster_logits, target), |l| &mut l.terms.clus));
+            }
+        }
+
+        if let (Some(detection), Task::Detect) = (detection, self.config.task) {
+            let (objects, labels) = if self.config.full {
+                (frame.truth_objects.as_ref(), frame.truth.clone().unwrap_or_default())
+            } else {
+                (frame.pseudo_objects.as_ref(), frame.pseudo_labels())
+            };
+            if let Some(objects) = objects.filter(|_| w.det > 0.0 || w.dice > 0.0) {
+                let rays = PixelRays::of(&frame.image, &frame.points);
+                let things = &self.things;
+                let background = |i: usize| {
+                    labels
+                        .get(i)
+                        .is_some_and(|&l| l > 0 && !things.get(l as usize).copied().unwrap_or(false))
+                };
+                let targets = DetectionTargets::new(&frame.image, &rays, &objects.instance, &objects.boxes, background);
+                let head = detection.narrow(0, 0, 1).reshape([detection::CHANNELS, plane]);
+                let (det, dice) = detection_losses(head, &targets, &rays, &self.device);
+                if w.det > 0.0 {
+                    terms.push((w.det, det, |l| &mut l.terms.det));
+                }
+                if let Some(dice) = dice.filter(|_| w.dice > 0.0) {
+                    terms.push((w.dice, dice, |l| &mut l.terms.dice));
+                }
             }
         }
 
@@ -490,6 +579,51 @@ pub fn pseudo_quality(frames: &[TrainingFrame]) -> Option<(f64, f64)> {
         let (c, p) = measured.iter().fold((0.0, 0.0), |a, m| (a.0 + m.0, a.1 + m.1));
         (c / n, p / n)
     })
+}
+
+/// How the pseudo boxes compare with the truth's boxes, over the frames that
+/// have both (measured only, never trained on).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PseudoBoxQuality {
+    /// Pseudo boxes.
+    pub pseudo: usize,
+    /// Truth boxes.
+    pub truth: usize,
+    /// Pseudo boxes on a truth box of their class at bird's-eye IoU ≥ 0.5.
+    pub matched: usize,
+    /// Truth boxes some pseudo box of their class overlaps at IoU ≥ 0.5.
+    pub found: usize,
+}
+
+/// [`PseudoBoxQuality`] of `frames`; `None` when no frame has both boxes.
+pub fn pseudo_box_quality(frames: &[TrainingFrame]) -> Option<PseudoBoxQuality> {
+    let matches = |a: &Box3, b: &Box3| a.class == b.class && crate::detect::bev_iou(a, b) >= 0.5;
+    let mut q = PseudoBoxQuality {
+        pseudo: 0,
+        truth: 0,
+        matched: 0,
+        found: 0,
+    };
+    let mut any = false;
+    for f in frames {
+        let (Some(pseudo), Some(truth)) = (&f.pseudo_objects, &f.truth_objects) else {
+            continue;
+        };
+        any = true;
+        q.pseudo += pseudo.boxes.len();
+        q.truth += truth.boxes.len();
+        q.matched += pseudo
+            .boxes
+            .iter()
+            .filter(|p| truth.boxes.iter().any(|t| matches(p, t)))
+            .count();
+        q.found += truth
+            .boxes
+            .iter()
+            .filter(|t| pseudo.boxes.iter().any(|p| matches(p, t)))
+            .count();
+    }
+    any.then_some(q)
 }
 
 /// Network class of each pixel from per-point labels (`None` for 0 and empty pixels).
@@ -628,6 +762,18 @@ mod tests {
 
     /// A road grid with a car-like wall on it: 441 + 63 points, 4 clicks, full truth.
     fn tiny_frame() -> TrainingFrame {
+        tiny_frame_for(&tiny_front())
+    }
+
+    /// The tiny frame, its pseudo labels boxed for the detection head.
+    fn tiny_detect_frame() -> TrainingFrame {
+        tiny_frame_for(&FrontEnd {
+            detect: Some(crate::detect::DetectConfig::default()),
+            ..tiny_front()
+        })
+    }
+
+    fn tiny_frame_for(front: &FrontEnd) -> TrainingFrame {
         let mut points = PointCloud::with_capacity(512);
         let mut truth = Vec::new();
         for i in 0..21 {
@@ -650,7 +796,7 @@ mod tests {
             semantic: Some(truth),
             ..Default::default()
         });
-        TrainingFrame::prepare(frame, &tiny_front(), "tiny".into()).unwrap()
+        TrainingFrame::prepare(frame, front, "tiny".into()).unwrap()
     }
 
     fn tiny_front() -> FrontEnd {
@@ -713,12 +859,62 @@ mod tests {
         assert!(frame.pseudo_labels().iter().filter(|&&l| l > 0).count() >= 4);
     }
 
+    fn tiny_detect_config() -> TrainConfig {
+        TrainConfig {
+            task: Task::Detect,
+            ..tiny_config()
+        }
+    }
+
+    #[test]
+    fn the_pseudo_boxes_hold_the_clicked_car() {
+        let frame = tiny_detect_frame();
+        let objects = frame.pseudo_objects.as_ref().expect("boxed");
+        assert_eq!(objects.boxes.len(), 1, "{:?}", objects.boxes);
+        let b = objects.boxes[0];
+        assert_eq!(b.class, CAR);
+        // The wall stands at x = 6 across y ∈ [−1, 1], seen only from the sensor's
+        // side: the box keeps that face and grows to a car's length behind it.
+        assert!(b.yaw.abs() < 0.05 && (b.size[0] - 4.2).abs() < 0.01, "{b:?}");
+        assert!(
+            (b.center[0] - b.size[0] / 2.0 - 6.0).abs() < 0.05 && b.center[1].abs() < 0.1,
+            "{b:?}"
+        );
+        let members = objects.instance.iter().filter(|&&i| i == b.instance).count();
+        assert!(members >= 50, "{members} of the wall's 63 points");
+        assert!(tiny_frame().pseudo_objects.is_none());
+    }
+
+    #[test]
+    fn pseudo_boxes_are_scored_against_the_truth_boxes_of_their_class() {
+        use super::super::dataset::Objects;
+        let mut frame = tiny_detect_frame();
+        let pseudo = frame.pseudo_objects.as_ref().expect("boxed").boxes[0];
+        let far = Box3 {
+            center: [30.0, 0.0, -1.0],
+            ..pseudo
+        };
+        let mut other_class = pseudo;
+        other_class.class = CAR + 1;
+        let mut score = |truth: Vec<Box3>| {
+            frame.truth_objects = Some(Objects {
+                instance: Vec::new(),
+                boxes: truth,
+            });
+            let q = pseudo_box_quality(std::slice::from_ref(&frame)).expect("both kinds of box");
+            (q.matched, q.pseudo, q.found, q.truth)
+        };
+        assert_eq!(score(vec![pseudo, far]), (1, 1, 1, 2));
+        assert_eq!(score(vec![other_class]), (0, 1, 0, 1));
+        assert!(pseudo_box_quality(&[tiny_frame()]).is_none());
+    }
+
     #[test]
     fn gradients_reach_every_head_and_layer() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
-        let frame = tiny_frame();
+        let frame = tiny_detect_frame();
         let device = Device::flex();
-        let mut trainer = Trainer::new(tiny_config(), &classes(), &device);
+        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &device);
         // Build the same loss as a step, but keep the gradients to look at them.
         let before = trainer.net.clone();
         let losses = trainer.step(&frame, 1e-3);
@@ -748,6 +944,54 @@ mod tests {
     }
 
     #[test]
+    fn a_few_steps_on_a_tiny_scene_reduce_the_detection_losses() {
+        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+        let frame = tiny_detect_frame();
+        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &Device::flex());
+        let head: Vec<f32> = (0..40)
+            .map(|_| {
+                let l = trainer.step(&frame, 1e-2);
+                l.terms.det + l.terms.dice
+            })
+            .collect();
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+        let (first, last) = (mean(&head[..5]), mean(&head[35..]));
+        assert!(last < 0.7 * first, "det + dice {first} → {last}: {head:?}");
+    }
+
+    #[test]
+    fn a_segmentation_model_starts_a_detection_run() {
+        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+        use crate::learn::model::{ModelCard, SegmentModel};
+        let frame = tiny_detect_frame();
+        let mut seg = Trainer::new(tiny_config(), &classes(), &Device::flex());
+        seg.step(&frame, 1e-2);
+        let dir = tempfile::tempdir().unwrap();
+        let card = ModelCard::range(
+            seg.net_config(),
+            frame.image.view,
+            &classes(),
+            serde_json::json!({}),
+            vec![],
+        );
+        SegmentModel {
+            card: card.clone(),
+            net: seg.net.valid(),
+            device: Device::flex(),
+        }
+        .save(dir.path())
+        .unwrap();
+        let mut det = Trainer::new(tiny_detect_config(), &classes(), &Device::flex());
+        det.start_from(&card.net, &crate::learn::model::weights_path(dir.path()))
+            .unwrap();
+        assert!(det.net_config().detection && !card.net.detection);
+        // The segmentation weights carried over: the same cluster head output as the source run.
+        assert_eq!(det.cluster_distributions(&frame), seg.cluster_distributions(&frame));
+        let l = det.step(&frame, 1e-3);
+        assert!(l.terms.det > 0.0 && l.terms.dice > 0.0, "{l:?}");
+    }
+
+    #[test]
     fn training_is_reproducible_for_a_seed() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
         let frame = tiny_frame();
@@ -766,8 +1010,8 @@ mod tests {
     fn a_checkpoint_saves_and_loads_to_identical_outputs() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
         use crate::learn::model::{ModelCard, SegmentModel};
-        let frame = tiny_frame();
-        let mut trainer = Trainer::new(tiny_config(), &classes(), &Device::flex());
+        let frame = tiny_detect_frame();
+        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &Device::flex());
         for _ in 0..3 {
             trainer.step(&frame, 1e-2);
         }
@@ -791,8 +1035,9 @@ mod tests {
         let a = model.predict(&frame.points, origin, Some(&frame.normals), Some(&frame.curvature));
         let b = loaded.predict(&frame.points, origin, Some(&frame.normals), Some(&frame.curvature));
         assert_eq!(a, b);
-        // Every point is labelled with a real class.
+        // Every point is labelled with a real class, and has the head's vote.
         assert!(a.semantic.iter().all(|&c| c > 0));
+        assert_eq!(a.votes.as_ref().map(Vec::len), Some(frame.points.len()));
         // Another class table is refused by name.
         let other = ClassTable::new([("tree", [0, 200, 0], false)]);
         let e = SegmentModel::load(dir.path(), &Device::flex(), &other)

@@ -1,10 +1,10 @@
 //! `detect`: instances and 3D boxes from the predicted classes and the merged
-//! segments ([`crate::detect::annotate`]).
+//! segments, or from the detection head's votes ([`crate::detect::annotate`]).
 
 use std::sync::Arc;
 
 use super::{OpSpec, ParamDefault, ParamKind, ParamSpec};
-use crate::detect::{annotate, DetectConfig, FitMode, InstanceConfig};
+use crate::detect::{annotate, BoxSource, DetectConfig, FitMode, InstanceConfig, VoteGrouping};
 use crate::error::Result;
 use crate::frame::{ClassTable, Frame};
 use crate::runtime::{NodeBody, Operator, Role};
@@ -12,14 +12,17 @@ use crate::runtime::{NodeBody, Operator, Role};
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "detect",
     role: Role::Operator,
-    summary: "Instances and 3D boxes: merged segments mostly of a thing class become objects (split at bird's-eye gaps), each gets a fitted box (L-shape closeness fit over yaw, trimmed extents, partial views grown to the class's typical size), thinned by NMS.",
+    summary: "Instances and 3D boxes: merged segments mostly of a thing class become objects (split at bird's-eye gaps), each gets a fitted box (L-shape closeness fit over yaw, trimmed extents, partial views grown to the class's typical size); or boxes from the detection head's votes, or both; thinned by NMS.",
     params: &[
-        ParamSpec { name: "boxes", kind: ParamKind::Choice(&["fitted"]), default: ParamDefault::Value("\"fitted\""), doc: "where boxes come from: fitted to each instance (a learned detection head is not built yet)" },
+        ParamSpec { name: "boxes", kind: ParamKind::Choice(&["fitted", "learned", "both"]), default: ParamDefault::Value("\"fitted\""), doc: "where boxes come from: fitted to each instance; learned = the detection head's votes grouped (a `segment` model trained with `--task detect`); both = the two merged by NMS, fitted boxes first (a learned box adds an object no fitted box covers)" },
         ParamSpec { name: "orientation", kind: ParamKind::Choice(&["oriented", "axis-aligned"]), default: ParamDefault::Value("\"oriented\""), doc: "oriented = yaw fitted (driving); axis-aligned = the paper's indoor boxes" },
         ParamSpec { name: "partial_views", kind: ParamKind::Bool, default: ParamDefault::Value("true"), doc: "grow the box of an object seen in part to its class's typical size, from the face towards the sensor" },
         ParamSpec { name: "gap", kind: ParamKind::Float { min: 0.05, max: 5.0 }, default: ParamDefault::Value("0.3"), doc: "bird's-eye cell, metres: a segment whose footprint has a gap of a cell or more is split into objects" },
         ParamSpec { name: "min_points", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("10"), doc: "points an object needs" },
         ParamSpec { name: "nms", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.1"), doc: "same-class boxes overlapping by more bird's-eye IoU keep only the best-scoring" },
+        ParamSpec { name: "objectness", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.5"), doc: "learned boxes: points the head gives less objectness do not vote" },
+        ParamSpec { name: "vote_radius", kind: ParamKind::Float { min: 0.05, max: 10.0 }, default: ParamDefault::Value("1.0"), doc: "learned boxes: votes for centres within this bird's-eye distance (metres) of a group's most confident vote join it" },
+        ParamSpec { name: "min_votes", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("10"), doc: "learned boxes: votes a group needs to become a box" },
     ],
     replicable: true,
     build: |p, ctx| {
@@ -31,6 +34,16 @@ pub(super) const SPEC: OpSpec = OpSpec {
             mode: if p.str("orientation") == "axis-aligned" { FitMode::AxisAligned } else { FitMode::Oriented },
             partial_views: p.bool("partial_views"),
             nms: p.float("nms"),
+            source: match p.str("boxes") {
+                "learned" => BoxSource::Learned,
+                "both" => BoxSource::Both,
+                _ => BoxSource::Fitted,
+            },
+            votes: VoteGrouping {
+                objectness: p.float("objectness") as f32,
+                radius: p.float("vote_radius") as f32,
+                min_votes: p.int("min_votes") as usize,
+            },
         };
         let classes = ctx.classes.clone();
         Ok(NodeBody::Operator(Box::new(move || {

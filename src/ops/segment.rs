@@ -11,7 +11,7 @@ use crate::runtime::{NodeBody, Operator, Role};
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "segment",
     role: Role::Operator,
-    summary: "Labels every point with the trained network (a `lidarflow train` model directory): semantic class and its softmax score; the range backbone labels pixels, then each point votes among its nearest pixels by range.",
+    summary: "Labels every point with the trained network (a `lidarflow train` model directory): semantic class and its softmax score; the range backbone labels pixels, then each point votes among its nearest pixels by range. A model trained with `--task detect` also gives each point its vote for an object's box, which `detect` groups into learned boxes.",
     params: &[
         ParamSpec { name: "model", kind: ParamKind::Path, default: ParamDefault::Value("\"models/sim-range-20\""), doc: "model directory (model.json + model.bpk), relative to the working directory; the default is the shipped model (simulated drives, 20 weak labels per frame)" },
         ParamSpec { name: "backend", kind: ParamKind::Choice(&["flex", "ndarray"]), default: ParamDefault::Value("\"flex\""), doc: "burn CPU backend: flex (faster here, `lidarflow bench segment`) or ndarray" },
@@ -65,6 +65,7 @@ impl Operator for SegmentStage {
         let prediction = self.model.predict(&frame.points, frame.sensor_origin, Some(normals), Some(curvature));
         frame.annotations.semantic = Some(prediction.semantic);
         frame.annotations.semantic_score = Some(prediction.score);
+        frame.annotations.object_votes = prediction.votes;
         Ok(frame)
     }
 }

@@ -398,6 +398,8 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
             semantic: a.semantic.map(|b| column("semantic", &b, n)).transpose()?,
             semantic_score: a.semantic_score.map(|b| column("semantic_score", &b, n)).transpose()?,
             instance: a.instance.map(|b| column("instance", &b, n)).transpose()?,
+            // The head's votes stay in the worker that runs `segment` and `detect`.
+            object_votes: None,
             boxes: boxes(&a.boxes)?,
         },
     };
@@ -614,6 +616,8 @@ mod tests {
                 semantic: Some(vec![9, 9, 13, 13, 0]),
                 semantic_score: Some(vec![0.9; 5]),
                 instance: Some(vec![0, 0, 1, 1, 0]),
+                // Not carried across the edge (see decode).
+                object_votes: None,
                 boxes: vec![b],
             },
             passthrough: vec![RecordedMessage {
