@@ -3,7 +3,9 @@
 //! SemanticKITTI `.label` is given; and the boxes `replay.toml`'s stages find
 //! there (expand, merge, the model, detect) drawn over the same picture. Writes
 //! `docs/img/semantic_kitti_NAME.png`, `boxes_kitti_NAME.png` (and
-//! `semantic_kitti_NAME_truth.png`); prints the share of points per class and every box.
+//! `semantic_kitti_NAME_truth.png`; with a model trained with `--task detect`,
+//! also `boxes_learned_kitti_NAME.png`, the boxes grouped from its votes);
+//! prints the share of points per class and every box.
 //!
 //! `cargo run --release --example semantic_bev -- models/sim-range-20 ../shared/data/kitti/000000.bin`
 
@@ -12,6 +14,7 @@ mod common;
 use std::path::Path;
 
 use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne, without_no_returns};
+use lidarflow::detect::{BoxSource, DetectConfig};
 use lidarflow::frame::{Box3, ClassTable, Frame};
 use lidarflow::learn::{cpu_device, SegmentModel};
 
@@ -35,7 +38,8 @@ fn main() {
         a.normals.as_deref(),
         a.curvature.as_deref(),
     );
-    let boxes = detect_boxes(&mut frame, &prediction.semantic, &prediction.score, &classes);
+    prepare_detect(&mut frame, &prediction, &classes);
+    let boxes = detect_boxes(&mut frame, BoxSource::Fitted, &classes);
     let mut counts = vec![0usize; classes.len()];
     for &c in &prediction.semantic {
         counts[c as usize] += 1;
@@ -57,17 +61,14 @@ fn main() {
     );
     let mut img = common::bird_eye_image(&frame.points, 50.0, |i| colour_of(prediction.semantic[i]));
     common::draw_boxes(&mut img, 50.0, &boxes, |b| colour_of(b.class));
-    let boxes_png = format!("docs/img/boxes_kitti_{stem}.png");
-    common::write_png(&img, Path::new(&boxes_png));
-    for b in &boxes {
-        let [x, y, z] = b.center;
-        let [l, w, h] = b.size;
-        println!(
-            "  box {:<12} at ({x:6.1}, {y:6.1}, {z:5.1}) m, {l:.1} × {w:.1} × {h:.1} m, yaw {:4.0}°, score {:.2}",
-            classes.get(b.class).map_or("?", |c| c.name.as_str()),
-            b.yaw.to_degrees(),
-            b.score
-        );
+    common::write_png(&img, Path::new(&format!("docs/img/boxes_kitti_{stem}.png")));
+    print_boxes("fitted", &boxes, &classes);
+    if prediction.votes.is_some() {
+        let learned = detect_boxes(&mut frame, BoxSource::Learned, &classes);
+        let mut img = common::bird_eye_image(&frame.points, 50.0, |i| colour_of(prediction.semantic[i]));
+        common::draw_boxes(&mut img, 50.0, &learned, |b| colour_of(b.class));
+        common::write_png(&img, Path::new(&format!("docs/img/boxes_learned_kitti_{stem}.png")));
+        print_boxes("learned", &learned, &classes);
     }
     if let Some(label) = args.get(2) {
         let (truth, _) = read_semantic_labels(Path::new(label), raw.len(), &classes).unwrap_or_else(|e| panic!("{e}"));
@@ -77,13 +78,37 @@ fn main() {
     }
 }
 
-/// The boxes of `replay.toml`'s later stages, with its defaults: expansion and
-/// merge (outdoor profiles), the model's classes, then `detect`.
-fn detect_boxes(frame: &mut Frame, semantic: &[u16], score: &[f32], classes: &ClassTable) -> Vec<Box3> {
+/// What `replay.toml`'s stages give `detect`, with their defaults: expansion
+/// and merge (outdoor profiles), then the model's classes and votes.
+fn prepare_detect(frame: &mut Frame, prediction: &lidarflow::learn::Prediction, classes: &ClassTable) {
     lidarflow::cluster::annotate(frame, lidarflow::cluster::ExpandConfig::OUTDOOR).unwrap();
     lidarflow::merge::annotate(frame, &lidarflow::merge::MergeConfig::outdoor(), classes).unwrap();
-    frame.annotations.semantic = Some(semantic.to_vec());
-    frame.annotations.semantic_score = Some(score.to_vec());
-    lidarflow::detect::annotate(frame, &Default::default(), classes).unwrap();
+    let a = &mut frame.annotations;
+    a.semantic = Some(prediction.semantic.clone());
+    a.semantic_score = Some(prediction.score.clone());
+    a.object_votes = prediction.votes.clone();
+}
+
+/// `detect`'s boxes of a prepared frame, with its defaults but the box source.
+fn detect_boxes(frame: &mut Frame, source: BoxSource, classes: &ClassTable) -> Vec<Box3> {
+    let config = DetectConfig {
+        source,
+        ..DetectConfig::default()
+    };
+    lidarflow::detect::annotate(frame, &config, classes).unwrap();
     frame.annotations.boxes.clone()
+}
+
+fn print_boxes(kind: &str, boxes: &[Box3], classes: &ClassTable) {
+    println!("{} {kind} boxes", boxes.len());
+    for b in boxes {
+        let [x, y, z] = b.center;
+        let [l, w, h] = b.size;
+        println!(
+            "  box {:<12} at ({x:6.1}, {y:6.1}, {z:5.1}) m, {l:.1} × {w:.1} × {h:.1} m, yaw {:4.0}°, score {:.2}",
+            classes.get(b.class).map_or("?", |c| c.name.as_str()),
+            b.yaw.to_degrees(),
+            b.score
+        );
+    }
 }
