@@ -473,10 +473,13 @@ impl Trainer {
         }
 
         if let (Some(detection), Task::Detect) = (detection, self.config.task) {
-            let (objects, labels) = if self.config.full {
-                (frame.truth_objects.as_ref(), frame.truth.clone().unwrap_or_default())
+            // Borrow the truth; only the pseudo labels have to be derived.
+            let pseudo;
+            let (objects, labels): (_, &[u16]) = if self.config.full {
+                (frame.truth_objects.as_ref(), frame.truth.as_deref().unwrap_or(&[]))
             } else {
-                (frame.pseudo_objects.as_ref(), frame.pseudo_labels())
+                pseudo = frame.pseudo_labels();
+                (frame.pseudo_objects.as_ref(), &pseudo)
             };
             if let Some(objects) = objects.filter(|_| w.det > 0.0 || w.dice > 0.0) {
                 let rays = PixelRays::of(&frame.image, &frame.points);
