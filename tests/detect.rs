@@ -203,6 +203,37 @@ fn box_fitting_recovers_centre_size_and_yaw_from_full_and_one_sided_views() {
         (fitted.center[0] - 15.0).abs() < 0.2 && (fitted.size[0] - 4.2).abs() < 0.05,
         "{fitted:?}"
     );
+    // A far car ahead seen from behind and above: its rear face and 1.3 m of the
+    // roof, a patch wider (1.8 m) than it is deep. The hidden length lies along
+    // the line of sight, though the longer visible side runs across it.
+    let far = boxed([40.0, 2.0, 0.8], [4.2, 1.8, 1.55], 0.05);
+    let (c, s) = (far.yaw.cos(), far.yaw.sin());
+    let mut patch = Vec::new();
+    for i in 0..=18 {
+        let v = -0.9 + 0.1 * i as f32;
+        for k in 0..=15 {
+            patch.push((-2.1, v, -0.775 + 0.1 * k as f32));
+        }
+        for k in 0..=13 {
+            patch.push((-2.1 + 0.1 * k as f32, v, 0.775));
+        }
+    }
+    let patch: Vec<[f32; 3]> = patch
+        .into_iter()
+        .map(|(u, v, w)| {
+            [
+                far.center[0] + c * u - s * v,
+                far.center[1] + s * u + c * v,
+                far.center[2] + w,
+            ]
+        })
+        .collect();
+    let fitted = fit_box(&patch, FitMode::Oriented, typical, None).unwrap();
+    assert!(yaw_error(fitted.yaw, far.yaw).to_degrees() < 3.0, "{fitted:?}");
+    assert!(
+        (fitted.size[0] - 4.2).abs() < 0.05 && bev_iou(&fitted, &far) > 0.8,
+        "{fitted:?}"
+    );
     // The gap under a car: no points below 0.3 m, the ground at 0 known; the box reaches it.
     let raised: Vec<[f32; 3]> = sample_surface(&car, 0.1, true)
         .into_iter()
@@ -221,6 +252,11 @@ fn box_fitting_recovers_centre_size_and_yaw_from_full_and_one_sided_views() {
         (fitted.size[0] - 1.2).abs() < 0.1 && (fitted.size[1] - 0.8).abs() < 0.1,
         "{fitted:?}"
     );
+}
+
+/// A car's typical size, whatever the class (the instance tests' one thing class).
+fn car_size(_: u16) -> Option<[f32; 3]> {
+    Some([4.2, 1.8, 1.55])
 }
 
 #[test]
@@ -245,7 +281,10 @@ fn a_segment_of_two_parked_cars_is_split_where_its_footprint_has_a_gap() {
     let (x, y): (Vec<f32>, Vec<f32>) = points.iter().map(|p| (p[0], p[1])).unzip();
     let semantic = vec![1u16; n];
     let segment = vec![7u32; n]; // one segment holds both
-    let (instance, objects) = instances_of(&x, &y, &semantic, &segment, |c| c == 1, InstanceConfig::default());
+    let objects_of = |is_thing: fn(u16) -> bool, config: InstanceConfig| {
+        instances_of(&x, &y, &semantic, &segment, is_thing, car_size, config)
+    };
+    let (instance, objects) = objects_of(|c| c == 1, InstanceConfig::default());
     let sizes: Vec<usize> = objects.iter().map(|o| o.points.len()).collect();
     assert_eq!(
         objects.len(),
@@ -258,11 +297,7 @@ fn a_segment_of_two_parked_cars_is_split_where_its_footprint_has_a_gap() {
     assert_ne!(instance[0], instance[n_first]);
     assert!(objects.iter().all(|o| o.class == 1 && o.score == 1.0));
     // Touching (no gap), they stay one object; a stuff class makes none.
-    let (_, joined) = instances_of(
-        &x,
-        &y,
-        &semantic,
-        &segment,
+    let (_, joined) = objects_of(
         |c| c == 1,
         InstanceConfig {
             cell: 1.0,
@@ -270,8 +305,46 @@ fn a_segment_of_two_parked_cars_is_split_where_its_footprint_has_a_gap() {
         },
     );
     assert_eq!(joined.len(), 1);
-    let (none, stuff) = instances_of(&x, &y, &semantic, &segment, |_| false, InstanceConfig::default());
+    let (none, stuff) = objects_of(|_| false, InstanceConfig::default());
     assert!(stuff.is_empty() && none.iter().all(|&i| i == 0));
+}
+
+#[test]
+fn a_car_whose_roof_is_striped_by_far_apart_scan_lines_stays_one_object() {
+    // Near the sensor the roof is seen at a grazing angle: a few scan lines
+    // across it, 0.95 m apart, with bare footprint between them (wider than the
+    // 0.3 m cells' reach, 0.85 m diagonally).
+    let car = boxed([8.0, 3.0, 0.8], [4.4, 1.8, 1.55], 0.3);
+    let (sin, cos) = car.yaw.sin_cos();
+    let mut points = Vec::new();
+    for stripe in 0..5 {
+        let u = -1.9 + 0.95 * stripe as f32;
+        for k in 0..18 {
+            let v = -0.85 + 0.1 * k as f32;
+            points.push((car.center[0] + cos * u - sin * v, car.center[1] + sin * u + cos * v));
+        }
+    }
+    let (x, y): (Vec<f32>, Vec<f32>) = points.into_iter().unzip();
+    let n = x.len();
+    let (semantic, segment) = (vec![1u16; n], vec![3u32; n]);
+    let objects_of = |typical: fn(u16) -> Option<[f32; 3]>| {
+        instances_of(
+            &x,
+            &y,
+            &semantic,
+            &segment,
+            |c| c == 1,
+            typical,
+            InstanceConfig::default(),
+        )
+    };
+    let (instance, objects) = objects_of(car_size);
+    assert_eq!(objects.len(), 1);
+    assert_eq!(objects[0].points.len(), n);
+    assert!(instance.iter().all(|&i| i == objects[0].id));
+    // Without the class's size, the gaps would cut the car into its stripes.
+    let (_, stripes) = objects_of(|_| None);
+    assert_eq!(stripes.len(), 5);
 }
 
 /// A frame of one car (its sampled surface, one segment, called car with
@@ -320,9 +393,12 @@ fn detect_takes_fitted_learned_or_both_boxes_and_thins_both_by_nms() {
     };
     let fitted = run(on_car, BoxSource::Fitted);
     assert_eq!(fitted.len(), 1);
+    // Its points' class score, times its support n / (n + 30).
+    let n = sample_surface(&car, 0.1, false).len() as f32;
+    let fitted_score = 0.8 * n / (n + lidarflow::detect::SUPPORT);
     assert!(
-        (fitted[0].score - 0.8).abs() < 1e-4,
-        "a fitted box scores its points' class score: {fitted:?}"
+        (fitted[0].score - fitted_score).abs() < 1e-4,
+        "a fitted box scores its points' class score times its support ({fitted_score}): {fitted:?}"
     );
     let learned = run(on_car, BoxSource::Learned);
     assert_eq!(learned.len(), 1);
@@ -336,7 +412,7 @@ fn detect_takes_fitted_learned_or_both_boxes_and_thins_both_by_nms() {
     // Both, on two places: the two boxes, best first.
     let both = run(away, BoxSource::Both);
     assert_eq!(both.len(), 2, "{both:?}");
-    assert!((both[0].score - 0.8).abs() < 1e-4 && (both[1].center[0] - 30.0).abs() < 1e-4);
+    assert!((both[0].score - fitted_score).abs() < 1e-4 && (both[1].center[0] - 30.0).abs() < 1e-4);
     let surer_elsewhere = run(
         ObjectVote {
             objectness: 0.95,

@@ -121,11 +121,17 @@ pub fn fit_box(points: &[[f32; 3]], mode: FitMode, typical: Option<[f32; 3]>, gr
             yaw += std::f64::consts::FRAC_PI_2;
         }
         if let Some([tl, tw, _]) = typical {
-            // Only an end face seen (a car ahead or behind): the visible side is the
-            // width, and the length runs along the line of sight.
-            if length <= tw * 1.15 && width < tw * 0.5 {
-                std::mem::swap(&mut length, &mut width);
-                yaw += std::f64::consts::FRAC_PI_2;
+            // No visible side longer than the class's width: a patch of the object
+            // (a car ahead or behind: its rear face and the trunk or roof above), and
+            // what is hidden lies behind it, along the line of sight. So the length
+            // is the box's axis nearer the ray, whichever visible side is longer.
+            if length <= tw * 1.15 {
+                let ray = centre.normalize();
+                let along = (Rotation2::new(yaw) * Vector2::x()).dot(&ray).abs();
+                if along < std::f64::consts::FRAC_1_SQRT_2 {
+                    std::mem::swap(&mut length, &mut width);
+                    yaw += std::f64::consts::FRAC_PI_2;
+                }
             }
             let axes = Rotation2::new(yaw);
             for (extent, full, axis) in [(&mut length, tl, Vector2::x()), (&mut width, tw, Vector2::y())] {

@@ -1,6 +1,9 @@
 //! Objects from segments: a merged segment whose points are mostly of a thing
 //! class is an instance; one that holds two objects (two parked cars touching
-//! in the merge) is split where its bird's-eye footprint has a gap.
+//! in the merge) is split where its bird's-eye footprint has a gap. A segment
+//! no larger than one object of its class is never split: near the sensor a
+//! car's roof is seen at a grazing angle, its scan lines far apart, and its
+//! footprint is striped with gaps that are not between objects.
 
 use std::collections::{HashMap, HashSet};
 
@@ -118,15 +121,46 @@ fn split_by_gaps(points: &[u32], x: &[f32], y: &[f32], config: InstanceConfig) -
     large
 }
 
+/// Slack on a class's typical length and width within which a footprint is
+/// one object (cars run from 3.5 to 5 m and are 1.6 to 2 m wide).
+const ONE_OBJECT_SLACK: [f32; 2] = [1.25, 1.5];
+
+/// Whether the bird's-eye footprint of `points` fits in one object of
+/// `typical` size: its extents along its principal axes, longer first, within
+/// [`ONE_OBJECT_SLACK`] of the typical length and width.
+fn fits_one_object(points: &[u32], x: &[f32], y: &[f32], typical: [f32; 3]) -> bool {
+    let (cx, cy) = centre_of(points, x, y);
+    let offsets = || points.iter().map(|&p| (x[p as usize] - cx, y[p as usize] - cy));
+    let (sxx, sxy, syy) = offsets().fold((0.0, 0.0, 0.0), |(a, b, c), (dx, dy)| {
+        (a + dx * dx, b + dx * dy, c + dy * dy)
+    });
+    let axes = nalgebra::Matrix2::new(sxx, sxy, sxy, syy)
+        .symmetric_eigen()
+        .eigenvectors;
+    let extent = |axis: nalgebra::Vector2<f32>| {
+        let (lo, hi) = offsets().fold((f32::MAX, f32::MIN), |(lo, hi), (dx, dy)| {
+            let t = axis.x * dx + axis.y * dy;
+            (lo.min(t), hi.max(t))
+        });
+        hi - lo
+    };
+    let (a, b) = (extent(axes.column(0).into()), extent(axes.column(1).into()));
+    let (long, short) = if a >= b { (a, b) } else { (b, a) };
+    long <= typical[0] * ONE_OBJECT_SLACK[0] && short <= typical[1] * ONE_OBJECT_SLACK[1]
+}
+
 /// Instances of a frame from its predicted classes and merged segments:
 /// per point, the instance id (0 for stuff and unsegmented points), and the
-/// instances. `is_thing` tells thing classes.
+/// instances. `is_thing` tells thing classes; `typical` a thing class's
+/// typical size (length, width, height), where known: a segment within it is
+/// one object, whatever gaps its footprint has.
 pub fn instances_of(
     x: &[f32],
     y: &[f32],
     semantic: &[u16],
     segment: &[u32],
     is_thing: impl Fn(u16) -> bool,
+    typical: impl Fn(u16) -> Option<[f32; 3]>,
     config: InstanceConfig,
 ) -> (Vec<u32>, Vec<Instance>) {
     // Only segments holding a thing point can be objects; most segments are ground and walls.
@@ -159,7 +193,12 @@ pub fn instances_of(
         }
         let score = n as f32 / points.len() as f32;
         let of_class: Vec<u32> = points.into_iter().filter(|&p| semantic[p as usize] == class).collect();
-        for piece in split_by_gaps(&of_class, x, y, config) {
+        let pieces = if typical(class).is_some_and(|size| fits_one_object(&of_class, x, y, size)) {
+            vec![of_class]
+        } else {
+            split_by_gaps(&of_class, x, y, config)
+        };
+        for piece in pieces {
             let id = instances.len() as u32 + 1;
             for &p in &piece {
                 instance[p as usize] = id;

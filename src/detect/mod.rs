@@ -39,6 +39,10 @@ pub enum BoxSource {
     Both,
 }
 
+/// Default [`DetectConfig::support`], tuned on simulated seeds 100-101
+/// (docs/results.md): a box of 30 points ranks at half its class confidence.
+pub const SUPPORT: f32 = 30.0;
+
 /// Settings of [`annotate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectConfig {
@@ -48,6 +52,10 @@ pub struct DetectConfig {
     pub mode: FitMode,
     /// Grow boxes of objects seen in part to their class's typical size.
     pub partial_views: bool,
+    /// Points at which a fitted box's score is halved: the score is its class
+    /// confidence times `n / (n + support)` for an object of `n` points, so
+    /// boxes of many points rank first (0: the class confidence alone).
+    pub support: f32,
     /// Boxes of one class overlapping by more bird's-eye IoU than this keep only the best.
     pub nms: f64,
     /// Fitted, learned or both.
@@ -62,6 +70,7 @@ impl Default for DetectConfig {
             instances: InstanceConfig::default(),
             mode: FitMode::Oriented,
             partial_views: true,
+            support: SUPPORT,
             nms: 0.1,
             source: BoxSource::Fitted,
             votes: VoteGrouping::default(),
@@ -69,10 +78,30 @@ impl Default for DetectConfig {
     }
 }
 
+/// [`instances_of`] with the class table's things and their typical sizes.
+fn instances_of_classes(
+    points: &PointCloud,
+    semantic: &[u16],
+    segment: &[u32],
+    config: &DetectConfig,
+    classes: &ClassTable,
+) -> (Vec<u32>, Vec<instances::Instance>) {
+    instances_of(
+        &points.x,
+        &points.y,
+        semantic,
+        segment,
+        |c| classes.is_thing(c),
+        |c| classes.get(c).and_then(|info| typical_size(&info.name)),
+        config.instances,
+    )
+}
+
 /// Instances of a cloud from per-point classes and segments, and a box fitted
 /// to each (before NMS): the instance id per point and the boxes, each naming
 /// its instance. A box's score is its points' mean `score` where given, else
-/// the share of its segment of its class. The trainer fits pseudo boxes with
+/// the share of its segment of its class, times its support
+/// ([`DetectConfig::support`]). The trainer fits pseudo boxes with
 /// it from the pseudo labels; [`annotate`] from the network's classes.
 pub fn fit_objects(
     points: &PointCloud,
@@ -83,7 +112,7 @@ pub fn fit_objects(
     classes: &ClassTable,
 ) -> (Vec<u32>, Vec<Box3>) {
     let p = points;
-    let (instance, objects) = instances_of(&p.x, &p.y, semantic, segment, |c| classes.is_thing(c), config.instances);
+    let (instance, objects) = instances_of_classes(p, semantic, segment, config, classes);
     let ground = GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes);
     let mut boxes = Vec::with_capacity(objects.len());
     for object in &objects {
@@ -102,10 +131,14 @@ pub fn fit_objects(
         };
         b.class = object.class;
         b.instance = object.id;
-        b.score = match score {
-            Some(score) => object.points.iter().map(|&i| score[i as usize]).sum::<f32>() / object.points.len() as f32,
+        let n = object.points.len() as f32;
+        let confidence = match score {
+            Some(score) => object.points.iter().map(|&i| score[i as usize]).sum::<f32>() / n,
             None => object.score,
         };
+        // A fit to a handful of points is a guess: far objects, fragments the
+        // network calls car. Ranked by their points, they come after the surer boxes.
+        b.score = confidence * n / (n + config.support);
         boxes.push(b);
     }
     (instance, boxes)
@@ -125,7 +158,7 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
     let p = &frame.points;
     let (instance, fitted) = if config.source == BoxSource::Learned {
         // The instances still label the points; only their fitted boxes are not wanted.
-        let (instance, _) = instances_of(&p.x, &p.y, semantic, segment, |c| classes.is_thing(c), config.instances);
+        let (instance, _) = instances_of_classes(p, semantic, segment, config, classes);
         (instance, Vec::new())
     } else {
         fit_objects(p, semantic, segment, a.semantic_score.as_deref(), config, classes)

@@ -17,6 +17,7 @@
 //! vote for its centre.
 
 use burn::tensor::{activation, Device, Tensor, TensorData};
+use rayon::prelude::*;
 
 use super::losses::{cross_entropy, one_hot};
 use super::range_image::{RangeImage, NONE};
@@ -304,7 +305,9 @@ fn row_of(values: &[f32], device: &Device) -> Tensor<2> {
 pub fn votes_of_points(det: &[f32], image: &RangeImage, rays: &PixelRays) -> Vec<ObjectVote> {
     let plane = image.winner.len();
     let at = |c: usize, p: usize| det[c * plane + p];
+    // Two parallel maps: the pixels' decode, then the points' copies (125k for an HDL-64 sweep).
     let per_pixel: Vec<ObjectVote> = (0..plane)
+        .into_par_iter()
         .map(|p| {
             if image.winner[p] == NONE {
                 return ObjectVote::default();
@@ -329,7 +332,7 @@ pub fn votes_of_points(det: &[f32], image: &RangeImage, rays: &PixelRays) -> Vec
         .collect();
     image
         .pixel_of_point
-        .iter()
+        .par_iter()
         .map(|&p| {
             if p == NONE {
                 ObjectVote::default()

@@ -19,6 +19,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "partial_views", kind: ParamKind::Bool, default: ParamDefault::Value("true"), doc: "grow the box of an object seen in part to its class's typical size, from the face towards the sensor" },
         ParamSpec { name: "gap", kind: ParamKind::Float { min: 0.05, max: 5.0 }, default: ParamDefault::Value("0.3"), doc: "bird's-eye cell, metres: a segment whose footprint has a gap of a cell or more is split into objects" },
         ParamSpec { name: "min_points", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("10"), doc: "points an object needs" },
+        ParamSpec { name: "support", kind: ParamKind::Float { min: 0.0, max: 100_000.0 }, default: ParamDefault::Value("30.0"), doc: "fitted boxes: points at which a box's score is halved (score = class confidence × n / (n + support) for n points), so boxes of many points rank first; 0 = class confidence alone" },
         ParamSpec { name: "nms", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.1"), doc: "same-class boxes overlapping by more bird's-eye IoU keep only the best-scoring" },
         ParamSpec { name: "objectness", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.5"), doc: "learned boxes: points the head gives less objectness do not vote" },
         ParamSpec { name: "vote_radius", kind: ParamKind::Float { min: 0.05, max: 10.0 }, default: ParamDefault::Value("1.0"), doc: "learned boxes: votes for centres within this bird's-eye distance (metres) of a group's most confident vote join it" },
@@ -33,6 +34,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
             },
             mode: if p.str("orientation") == "axis-aligned" { FitMode::AxisAligned } else { FitMode::Oriented },
             partial_views: p.bool("partial_views"),
+            support: p.float("support") as f32,
             nms: p.float("nms"),
             source: match p.str("boxes") {
                 "learned" => BoxSource::Learned,
