@@ -78,6 +78,11 @@ impl Default for DetectConfig {
     }
 }
 
+/// The typical size of class `c` of `classes`, where it is a thing class with one.
+fn typical_size_of(classes: &ClassTable, c: u16) -> Option<[f32; 3]> {
+    classes.get(c).and_then(|info| typical_size(&info.name))
+}
+
 /// [`instances_of`] with the class table's things and their typical sizes.
 fn instances_of_classes(
     points: &PointCloud,
@@ -92,7 +97,7 @@ fn instances_of_classes(
         semantic,
         segment,
         |c| classes.is_thing(c),
-        |c| classes.get(c).and_then(|info| typical_size(&info.name)),
+        |c| typical_size_of(classes, c),
         config.instances,
     )
 }
@@ -123,7 +128,7 @@ pub fn fit_objects(
             .collect();
         let typical = config
             .partial_views
-            .then(|| classes.get(object.class).and_then(|c| typical_size(&c.name)))
+            .then(|| typical_size_of(classes, object.class))
             .flatten();
         let (cx, cy) = instances::centre_of(&object.points, &p.x, &p.y);
         let Some(mut b) = fit_box(&members, config.mode, typical, ground.height_near(cx, cy)) else {
