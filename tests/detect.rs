@@ -6,7 +6,7 @@ use std::f32::consts::{FRAC_PI_2, FRAC_PI_4};
 
 use lidarflow::detect::instances::{instances_of, InstanceConfig};
 use lidarflow::detect::{bev_iou, fit_box, iou_3d, nms, typical_size, FitMode};
-use lidarflow::eval::boxes::{average_precision, recall, BoxFrame, Overlap};
+use lidarflow::eval::boxes::{average_precision, recall, recall_by_points, BoxFrame, Overlap};
 use lidarflow::frame::Box3;
 
 fn boxed(center: [f32; 3], size: [f32; 3], yaw: f32) -> Box3 {
@@ -78,6 +78,16 @@ fn average_precision_of_a_hand_made_list_equals_the_hand_computed_figure() {
         recall(std::slice::from_ref(&frame), 1, Overlap::Bev, 0.5).unwrap(),
         2.0 / 3.0
     ));
+    // By points inside the truth box: the two found have 12 and 150, the missed one 7.
+    let banded = BoxFrame {
+        truth_points: vec![12, 150, 7],
+        ..frame.clone()
+    };
+    let bands: Vec<(usize, usize, usize)> = recall_by_points(&[banded], 1, Overlap::Bev, 0.5)
+        .iter()
+        .map(|b| (b.min_points, b.truth, b.found))
+        .collect();
+    assert_eq!(bands, vec![(5, 1, 0), (10, 1, 1), (30, 0, 0), (100, 1, 1)]);
     // The missed box in an ignore region, the unfound truth box with 4 points: neither
     // counts, so every counted truth box is found and nothing is wrong.
     let lenient = BoxFrame {
@@ -372,8 +382,10 @@ fn detect_takes_fitted_learned_or_both_boxes_and_thins_both_by_nms() {
     let classes = lidarflow::ClassTable::default();
     let run = |vote: ObjectVote, source: BoxSource| {
         let mut frame = car_frame(&car, vote);
+        // The votes' own boxes: refitted, a box voted elsewhere would move onto the car.
         let config = DetectConfig {
             source,
+            refit: false,
             ..DetectConfig::default()
         };
         annotate(&mut frame, &config, &classes).unwrap();
@@ -402,8 +414,10 @@ fn detect_takes_fitted_learned_or_both_boxes_and_thins_both_by_nms() {
     );
     let learned = run(on_car, BoxSource::Learned);
     assert_eq!(learned.len(), 1);
+    // Its voters' objectness, times their support: every point voted.
+    let learned_score = 0.95 * n / (n + lidarflow::detect::SUPPORT);
     assert!(
-        (learned[0].score - 0.95).abs() < 1e-4 && bev_iou(&learned[0], &car) > 0.999,
+        (learned[0].score - learned_score).abs() < 1e-4 && bev_iou(&learned[0], &car) > 0.999,
         "{learned:?}"
     );
     // Both, on one object: the fitted box outranks the surer learned one.
@@ -430,4 +444,100 @@ fn detect_takes_fitted_learned_or_both_boxes_and_thins_both_by_nms() {
         ..on_car
     };
     assert!(run(unsure, BoxSource::Learned).is_empty());
+}
+
+#[test]
+fn a_learned_box_refitted_to_its_voters_sits_on_their_points_and_ignores_far_strays() {
+    use lidarflow::detect::{annotate, BoxSource, DetectConfig};
+    use lidarflow::frame::ObjectVote;
+    let car = boxed([10.0, 5.0, 0.8], [4.2, 1.8, 1.55], 0.3);
+    // Loose votes, as the head gives: 0.5 m off, too small, turned by 0.3 rad.
+    let loose = ObjectVote {
+        objectness: 0.9,
+        center: [10.4, 5.3, 0.6],
+        size: [3.5, 1.5, 1.0],
+        yaw: 0.6,
+    };
+    let mut frame = car_frame(&car, loose);
+    // 60 points (3 %, beyond the fitter's 2 % trim) 8 m away, called car, whose votes
+    // strayed into the car's group.
+    let n_car = frame.points.len();
+    for k in 0..60 {
+        frame.points.push(18.0 + 0.01 * k as f32, 5.0, 0.5, 0.5);
+    }
+    let extra = frame.points.len() - n_car;
+    let a = &mut frame.annotations;
+    a.semantic.as_mut().unwrap().extend(std::iter::repeat_n(1, extra));
+    a.semantic_score
+        .as_mut()
+        .unwrap()
+        .extend(std::iter::repeat_n(0.8, extra));
+    a.segment.as_mut().unwrap().extend(std::iter::repeat_n(2, extra));
+    a.object_votes
+        .as_mut()
+        .unwrap()
+        .extend(std::iter::repeat_n(loose, extra));
+    let classes = lidarflow::ClassTable::default();
+    let learned = |refit: bool| {
+        let mut frame = frame.clone();
+        let config = DetectConfig {
+            source: BoxSource::Learned,
+            refit,
+            ..DetectConfig::default()
+        };
+        annotate(&mut frame, &config, &classes).unwrap();
+        assert_eq!(frame.annotations.boxes.len(), 1, "{:?}", frame.annotations.boxes);
+        frame.annotations.boxes[0]
+    };
+    let voted = learned(false);
+    assert!(bev_iou(&voted, &car) < 0.6, "the votes' box is loose: {voted:?}");
+    let refitted = learned(true);
+    assert!(
+        bev_iou(&refitted, &car) > 0.85 && yaw_error(refitted.yaw, car.yaw) < 0.05,
+        "refitted {refitted:?} against the car {car:?} (IoU {:.3})",
+        bev_iou(&refitted, &car)
+    );
+    // The head's score, times the support of all its voters, strays included.
+    let voters = frame.points.len() as f32;
+    let score = 0.9 * voters / (voters + lidarflow::detect::SUPPORT);
+    assert!((refitted.score - score).abs() < 1e-5, "{refitted:?}, not {score}");
+    assert_eq!(refitted.class, 1);
+}
+
+#[test]
+fn a_car_the_merge_joined_to_a_larger_wall_is_still_an_object_scored_by_its_share() {
+    const CAR: u16 = 1;
+    const BUILDING: u16 = 13;
+    let car = boxed([10.0, 5.0, 0.8], [4.2, 1.8, 1.55], 0.0);
+    let mut points = sample_surface(&car, 0.1, false);
+    let n_car = points.len();
+    // A wall 1 m beyond the car's far side, longer and with more points than the car.
+    for i in 0..300 {
+        for k in 0..10 {
+            points.push([4.0 + 0.04 * i as f32, 6.9, 0.3 * k as f32]);
+        }
+    }
+    let n = points.len();
+    let (x, y): (Vec<f32>, Vec<f32>) = points.iter().map(|p| (p[0], p[1])).unzip();
+    let semantic: Vec<u16> = (0..n).map(|i| if i < n_car { CAR } else { BUILDING }).collect();
+    let segment = vec![3u32; n]; // the merge joined them
+    let (instance, objects) = instances_of(
+        &x,
+        &y,
+        &semantic,
+        &segment,
+        |c| c == CAR,
+        car_size,
+        InstanceConfig::default(),
+    );
+    assert_eq!(
+        objects.len(),
+        1,
+        "{:?}",
+        objects.iter().map(|o| o.points.len()).collect::<Vec<_>>()
+    );
+    assert_eq!(objects[0].class, CAR);
+    assert_eq!(objects[0].points, (0..n_car as u32).collect::<Vec<_>>());
+    assert!((objects[0].score - n_car as f32 / n as f32).abs() < 1e-6);
+    assert!(instance[n_car..].iter().all(|&i| i == 0), "the wall is no object");
 }

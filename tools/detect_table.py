@@ -42,13 +42,16 @@ def cell(values):
 
 
 def main():
-    args, work, pipeline = table_setup(__doc__, "out/detect-table")
+    args, work, pipeline = table_setup(__doc__, "out/detect-table", extra=[
+        (("--modes",), dict(nargs="+", choices=["fitted", "learned", "both"],
+                            help="the detect.boxes settings to run (default: every one the model supports)"))])
     print("| model | boxes | frames | mIoU | instance AP50 | " + " | ".join(f[2] for f in FIGURES) + " |")
     print("|---" * (5 + len(FIGURES)) + "|")
     for model in args.models:
         modes = ["fitted", "learned", "both"] if has_detection_head(model) else ["fitted"]
+        modes = [m for m in modes if not args.modes or m in args.modes]
         for mode in modes:
-            reports = [evaluate(args.binary, pipeline, model, log, work, [f"detect.boxes={mode}"], f"-{mode}")
+            reports = [evaluate(args.binary, pipeline, model, log, work, [*args.set, f"detect.boxes={mode}"], f"-{mode}")
                        for log in args.logs]
             frames = sum(r["frames"]["paired"] for r in reports)
             miou = cell([r["semantic"]["miou"] for r in reports])

@@ -63,14 +63,19 @@ def pooled(confusions):
     return sum(iou.values()) / len(iou), iou
 
 
-def table_setup(description, default_work):
-    """The arguments of a models × logs table, its work folder, and the replay pipeline it runs."""
+def table_setup(description, default_work, extra=()):
+    """The arguments of a models × logs table (and the `extra` (flags, options) pairs), its work folder, and the
+    replay pipeline it runs."""
     ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for flags, options in extra:
+        ap.add_argument(*flags, **options)
     ap.add_argument("--models", nargs="+", required=True)
     ap.add_argument("--logs", nargs="+", required=True)
     ap.add_argument("--work", default=default_work)
     ap.add_argument("--binary", default="lidarflow")
     ap.add_argument("--replay", default="pipelines/replay.toml")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="a pipeline override for every run (repeatable), e.g. detect.refit=false")
     args = ap.parse_args()
     work = pathlib.Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -83,7 +88,7 @@ def main():
     args, work, pipeline = table_setup(__doc__, "out/segment-table")
     rows = []
     for model in args.models:
-        reports = [evaluate(args.binary, pipeline, model, log, work) for log in args.logs]
+        reports = [evaluate(args.binary, pipeline, model, log, work, args.set) for log in args.logs]
         frames = sum(r["frames"]["paired"] for r in reports)
         miou, iou = pooled([r["semantic"]["confusion"] for r in reports])
         per_log = [r["semantic"]["miou"] for r in reports]

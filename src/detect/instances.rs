@@ -1,6 +1,8 @@
-//! Objects from segments: a merged segment whose points are mostly of a thing
-//! class is an instance; one that holds two objects (two parked cars touching
-//! in the merge) is split where its bird's-eye footprint has a gap. A segment
+//! Objects from segments: the points of a thing class in a merged segment are
+//! an instance, whatever else the segment holds (a far car the merge joined to
+//! the road or a wall: the segment's class purity is about 0.93); a piece that
+//! holds two objects (two parked cars touching in the merge) is split where its
+//! bird's-eye footprint has a gap. A segment
 //! no larger than one object of its class is never split: near the sensor a
 //! car's roof is seen at a grazing angle, its scan lines far apart, and its
 //! footprint is striped with gaps that are not between objects.
@@ -14,6 +16,8 @@ pub struct InstanceConfig {
     /// are one object; a gap of a cell or more splits a segment.
     pub cell: f32,
     /// Points an object needs; a smaller piece joins the nearest object.
+    /// Default 5, the fewest a truth box needs to count in `lidarflow eval`:
+    /// on the tuning seeds 100-101 it found more far cars than 10 did, at the same AP.
     pub min_points: usize,
 }
 
@@ -21,7 +25,7 @@ impl Default for InstanceConfig {
     fn default() -> Self {
         Self {
             cell: 0.3,
-            min_points: 10,
+            min_points: 5,
         }
     }
 }
@@ -86,7 +90,10 @@ fn split_by_gaps(points: &[u32], x: &[f32], y: &[f32], config: InstanceConfig) -
     for &p in points {
         out[cells[&cell_of(p)]].push(p);
     }
-    out.sort_by_key(|piece| std::cmp::Reverse(piece.len()));
+    // Ties by first point, not by the hash map's order: the same frame gives the
+    // same instance ids in every process (the distributed run is compared byte
+    // for byte with the single-process one).
+    out.sort_by_key(|piece| (std::cmp::Reverse(piece.len()), piece[0]));
     let (mut large, mut small) = (Vec::new(), Vec::new());
     for (i, piece) in out.into_iter().enumerate() {
         if i == 0 || piece.len() >= config.min_points {
@@ -151,9 +158,11 @@ fn fits_one_object(points: &[u32], x: &[f32], y: &[f32], typical: [f32; 3]) -> b
 
 /// Instances of a frame from its predicted classes and merged segments:
 /// per point, the instance id (0 for stuff and unsegmented points), and the
-/// instances. `is_thing` tells thing classes; `typical` a thing class's
-/// typical size (length, width, height), where known: a segment within it is
-/// one object, whatever gaps its footprint has.
+/// instances. Each thing class with at least `min_points` points in a segment
+/// makes objects of those points, the class with most points first.
+/// `is_thing` tells thing classes; `typical` a thing class's typical size
+/// (length, width, height), where known: points within it are one object,
+/// whatever gaps their footprint has.
 pub fn instances_of(
     x: &[f32],
     y: &[f32],
@@ -185,30 +194,37 @@ pub fn instances_of(
         for &p in &points {
             *votes.entry(semantic[p as usize]).or_default() += 1;
         }
-        let Some((class, n)) = votes.into_iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))) else {
-            continue;
-        };
-        if !is_thing(class) || n < config.min_points {
-            continue;
-        }
-        let score = n as f32 / points.len() as f32;
-        let of_class: Vec<u32> = points.into_iter().filter(|&p| semantic[p as usize] == class).collect();
-        let pieces = if typical(class).is_some_and(|size| fits_one_object(&of_class, x, y, size)) {
-            vec![of_class]
-        } else {
-            split_by_gaps(&of_class, x, y, config)
-        };
-        for piece in pieces {
-            let id = instances.len() as u32 + 1;
-            for &p in &piece {
-                instance[p as usize] = id;
+        // Every thing class of the segment with points enough, most points first:
+        // a car the merge joined to the road or a wall is still a car.
+        let mut things: Vec<(u16, usize)> = votes
+            .into_iter()
+            .filter(|&(c, n)| is_thing(c) && n >= config.min_points)
+            .collect();
+        things.sort_unstable_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        for (class, n) in things {
+            let score = n as f32 / points.len() as f32;
+            let of_class: Vec<u32> = points
+                .iter()
+                .copied()
+                .filter(|&p| semantic[p as usize] == class)
+                .collect();
+            let pieces = if typical(class).is_some_and(|size| fits_one_object(&of_class, x, y, size)) {
+                vec![of_class]
+            } else {
+                split_by_gaps(&of_class, x, y, config)
+            };
+            for piece in pieces {
+                let id = instances.len() as u32 + 1;
+                for &p in &piece {
+                    instance[p as usize] = id;
+                }
+                instances.push(Instance {
+                    id,
+                    class,
+                    score,
+                    points: piece,
+                });
             }
-            instances.push(Instance {
-                id,
-                class,
-                score,
-                points: piece,
-            });
         }
     }
     (instance, instances)

@@ -20,7 +20,7 @@ pub use ground::GroundGrid;
 pub use instances::{instances_of, InstanceConfig};
 pub use iou::{bev_iou, iou_3d};
 pub use nms::{nms, nms_first_then};
-pub use votes::{group_votes, VoteGrouping};
+pub use votes::{group_votes, VoteGroup, VoteGrouping};
 
 use crate::error::{Error, Result};
 use crate::frame::{Box3, ClassTable, Frame, PointCloud};
@@ -52,9 +52,10 @@ pub struct DetectConfig {
     pub mode: FitMode,
     /// Grow boxes of objects seen in part to their class's typical size.
     pub partial_views: bool,
-    /// Points at which a fitted box's score is halved: the score is its class
-    /// confidence times `n / (n + support)` for an object of `n` points, so
-    /// boxes of many points rank first (0: the class confidence alone).
+    /// Points at which a box's score is halved: the score is its confidence
+    /// (a fitted box's class confidence, a learned box's objectness times its
+    /// class share) times `n / (n + support)` for a box of `n` points (or
+    /// voters), so boxes of many points rank first (0: the confidence alone).
     pub support: f32,
     /// Boxes of one class overlapping by more bird's-eye IoU than this keep only the best.
     pub nms: f64,
@@ -62,6 +63,9 @@ pub struct DetectConfig {
     pub source: BoxSource,
     /// How learned boxes are grouped from the votes.
     pub votes: VoteGrouping,
+    /// Refit each learned box to the points that voted for it (the fitter's
+    /// box, the head's class and score); else the votes' mean box.
+    pub refit: bool,
 }
 
 impl Default for DetectConfig {
@@ -74,6 +78,7 @@ impl Default for DetectConfig {
             nms: 0.1,
             source: BoxSource::Fitted,
             votes: VoteGrouping::default(),
+            refit: true,
         }
     }
 }
@@ -102,10 +107,40 @@ fn instances_of_classes(
     )
 }
 
+/// The factor `n / (n + support)` a box of `n` points scales its confidence by
+/// ([`DetectConfig::support`]).
+fn supported(n: usize, support: f32) -> f32 {
+    let n = n as f32;
+    n / (n + support)
+}
+
+/// A box of class `class` fitted to the cloud's points `members`, grown to the
+/// class's typical size where seen in part and reaching down to the ground
+/// under it; class set, score and instance left for the caller.
+fn fit_members(
+    points: &PointCloud,
+    members: &[u32],
+    class: u16,
+    ground: &GroundGrid,
+    config: &DetectConfig,
+    classes: &ClassTable,
+) -> Option<Box3> {
+    let p = points;
+    let xyz: Vec<[f32; 3]> = members
+        .iter()
+        .map(|&i| [p.x[i as usize], p.y[i as usize], p.z[i as usize]])
+        .collect();
+    let typical = config.partial_views.then(|| typical_size_of(classes, class)).flatten();
+    let (cx, cy) = instances::centre_of(members, &p.x, &p.y);
+    let mut b = fit_box(&xyz, config.mode, typical, ground.height_near(cx, cy))?;
+    b.class = class;
+    Some(b)
+}
+
 /// Instances of a cloud from per-point classes and segments, and a box fitted
 /// to each (before NMS): the instance id per point and the boxes, each naming
-/// its instance. A box's score is its points' mean `score` where given, else
-/// the share of its segment of its class, times its support
+/// its instance. A box's score is the share of its segment of its class, times
+/// its points' mean `score` where given, times its support
 /// ([`DetectConfig::support`]). The trainer fits pseudo boxes with
 /// it from the pseudo labels; [`annotate`] from the network's classes.
 pub fn fit_objects(
@@ -117,36 +152,76 @@ pub fn fit_objects(
     classes: &ClassTable,
 ) -> (Vec<u32>, Vec<Box3>) {
     let p = points;
-    let (instance, objects) = instances_of_classes(p, semantic, segment, config, classes);
     let ground = GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes);
+    fit_objects_on(p, semantic, segment, score, &ground, config, classes)
+}
+
+/// [`fit_objects`] over a ground grid already built.
+fn fit_objects_on(
+    points: &PointCloud,
+    semantic: &[u16],
+    segment: &[u32],
+    score: Option<&[f32]>,
+    ground: &GroundGrid,
+    config: &DetectConfig,
+    classes: &ClassTable,
+) -> (Vec<u32>, Vec<Box3>) {
+    let (instance, objects) = instances_of_classes(points, semantic, segment, config, classes);
     let mut boxes = Vec::with_capacity(objects.len());
     for object in &objects {
-        let members: Vec<[f32; 3]> = object
-            .points
-            .iter()
-            .map(|&i| [p.x[i as usize], p.y[i as usize], p.z[i as usize]])
-            .collect();
-        let typical = config
-            .partial_views
-            .then(|| typical_size_of(classes, object.class))
-            .flatten();
-        let (cx, cy) = instances::centre_of(&object.points, &p.x, &p.y);
-        let Some(mut b) = fit_box(&members, config.mode, typical, ground.height_near(cx, cy)) else {
+        let Some(mut b) = fit_members(points, &object.points, object.class, ground, config, classes) else {
             continue;
         };
-        b.class = object.class;
         b.instance = object.id;
-        let n = object.points.len() as f32;
         let confidence = match score {
-            Some(score) => object.points.iter().map(|&i| score[i as usize]).sum::<f32>() / n,
+            Some(score) => {
+                object.score * object.points.iter().map(|&i| score[i as usize]).sum::<f32>()
+                    / object.points.len() as f32
+            }
             None => object.score,
         };
         // A fit to a handful of points is a guess: far objects, fragments the
         // network calls car. Ranked by their points, they come after the surer boxes.
-        b.score = confidence * n / (n + config.support);
+        b.score = confidence * supported(object.points.len(), config.support);
         boxes.push(b);
     }
     (instance, boxes)
+}
+
+/// Voters whose point lies further than this, metres, beyond the voted box's
+/// half diagonal in bird's-eye view are left out of its refit: a point of
+/// another object whose vote strayed into the group.
+const REFIT_REACH: f32 = 1.0;
+
+/// The learned box of `group` refitted to its voters' points
+/// ([`DetectConfig::refit`]): the head finds and classes the object, the
+/// points place it. Its class and score stay the head's; where too few voters
+/// lie near the box to fit, the voted box stays.
+fn refit_to_voters(
+    points: &PointCloud,
+    group: &VoteGroup,
+    ground: &GroundGrid,
+    config: &DetectConfig,
+    classes: &ClassTable,
+) -> Box3 {
+    let voted = group.boxed;
+    let reach = 0.5 * voted.size[0].hypot(voted.size[1]) + REFIT_REACH;
+    let (vx, vy) = (voted.center[0], voted.center[1]);
+    let near: Vec<u32> = group
+        .voters
+        .iter()
+        .copied()
+        .filter(|&i| (points.x[i as usize] - vx).hypot(points.y[i as usize] - vy) <= reach)
+        .collect();
+    match fit_members(points, &near, voted.class, ground, config, classes) {
+        Some(fit) => Box3 {
+            center: fit.center,
+            size: fit.size,
+            yaw: fit.yaw,
+            ..voted
+        },
+        None => voted,
+    }
 }
 
 /// Instances and boxes of a frame from its predicted classes (`semantic`, the
@@ -161,12 +236,21 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
         ));
     };
     let p = &frame.points;
+    let ground = GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes);
     let (instance, fitted) = if config.source == BoxSource::Learned {
         // The instances still label the points; only their fitted boxes are not wanted.
         let (instance, _) = instances_of_classes(p, semantic, segment, config, classes);
         (instance, Vec::new())
     } else {
-        fit_objects(p, semantic, segment, a.semantic_score.as_deref(), config, classes)
+        fit_objects_on(
+            p,
+            semantic,
+            segment,
+            a.semantic_score.as_deref(),
+            &ground,
+            config,
+            classes,
+        )
     };
     let learned = match config.source {
         BoxSource::Fitted => Vec::new(),
@@ -178,7 +262,21 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
                      detection head; detect.boxes = \"fitted\" boxes the instances instead)",
                 ));
             };
-            group_votes(votes, semantic, |c| classes.is_thing(c), &config.votes)
+            let groups = group_votes(votes, semantic, |c| classes.is_thing(c), &config.votes);
+            groups
+                .iter()
+                .map(|group| {
+                    let mut b = if config.refit {
+                        refit_to_voters(p, group, &ground, config, classes)
+                    } else {
+                        group.boxed
+                    };
+                    // Ranked by support as the fitted boxes are, so that in `both` a
+                    // learned box of a dozen voters does not outrank a car of hundreds.
+                    b.score *= supported(group.voters.len(), config.support);
+                    b
+                })
+                .collect()
         }
     };
     frame.annotations.boxes = match config.source {

@@ -7,6 +7,15 @@ use std::collections::HashMap;
 
 use crate::frame::{Box3, ObjectVote};
 
+/// A learned box and the points whose votes made it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VoteGroup {
+    /// The box the votes agree on.
+    pub boxed: Box3,
+    /// The voters: indices of the cloud's points.
+    pub voters: Vec<u32>,
+}
+
 /// Settings of [`group_votes`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VoteGrouping {
@@ -36,13 +45,14 @@ impl Default for VoteGrouping {
 /// takes its group's mean centre, the geometric mean of its sizes, the mean
 /// of its yaws (on the doubled angle, as a box is the same turned by π), its
 /// majority class, and as score the mean objectness times that class's share.
-/// Boxes are not thinned here; `detect` runs NMS over them.
+/// Boxes are not thinned here; `detect` runs NMS over them (and may refit
+/// each to its voters' points first).
 pub fn group_votes(
     votes: &[ObjectVote],
     semantic: &[u16],
     is_thing: impl Fn(u16) -> bool,
     config: &VoteGrouping,
-) -> Vec<Box3> {
+) -> Vec<VoteGroup> {
     let mut voters: Vec<u32> = (0..votes.len().min(semantic.len()) as u32)
         .filter(|&i| votes[i as usize].objectness >= config.objectness && is_thing(semantic[i as usize]))
         .collect();
@@ -74,25 +84,30 @@ pub fn group_votes(
                     let c = votes[voters[rank] as usize].center;
                     if !taken[rank] && (c[0] - seed[0]).hypot(c[1] - seed[1]) <= radius {
                         taken[rank] = true;
-                        group.push(voters[rank] as usize);
+                        group.push(voters[rank]);
                     }
                 }
             }
         }
         if group.len() >= config.min_votes.max(1) {
-            boxes.push(box_of_group(&group, votes, semantic));
+            group.sort_unstable();
+            boxes.push(VoteGroup {
+                boxed: box_of_group(&group, votes, semantic),
+                voters: group,
+            });
         }
     }
     boxes
 }
 
 /// The box a group of voters agrees on.
-fn box_of_group(group: &[usize], votes: &[ObjectVote], semantic: &[u16]) -> Box3 {
+fn box_of_group(group: &[u32], votes: &[ObjectVote], semantic: &[u16]) -> Box3 {
     let n = group.len() as f32;
     let (mut center, mut log_size) = ([0f32; 3], [0f32; 3]);
     let (mut cos2, mut sin2, mut objectness) = (0f32, 0f32, 0f32);
     let mut classes: HashMap<u16, usize> = HashMap::new();
     for &i in group {
+        let i = i as usize;
         let v = &votes[i];
         for k in 0..3 {
             center[k] += v.center[k] / n;
@@ -160,9 +175,11 @@ mod tests {
             votes.push(vote(0.9, [50.0, 0.0, 0.8], 0.0));
             semantic.push(ROAD);
         }
-        let boxes = group_votes(&votes, &semantic, |c| c == CAR, &VoteGrouping::default());
-        assert_eq!(boxes.len(), 2, "{boxes:?}");
-        let (a, b) = (&boxes[0], &boxes[1]);
+        let groups = group_votes(&votes, &semantic, |c| c == CAR, &VoteGrouping::default());
+        assert_eq!(groups.len(), 2, "{groups:?}");
+        assert_eq!(groups[0].voters, (0..12).collect::<Vec<u32>>());
+        assert_eq!(groups[1].voters, (12..23).collect::<Vec<u32>>());
+        let (a, b) = (&groups[0].boxed, &groups[1].boxed);
         assert!(
             (a.center[0] - 10.05).abs() < 1e-4 && (a.center[1] + 0.05).abs() < 1e-4,
             "{a:?}"
@@ -182,9 +199,9 @@ mod tests {
     fn a_group_takes_its_majority_class_and_scores_its_share() {
         let votes = vec![vote(1.0, [0.0, 0.0, 0.0], 0.0); 10];
         let semantic = [1, 1, 1, 1, 1, 1, 2, 2, 2, 2];
-        let boxes = group_votes(&votes, &semantic, |c| c > 0, &VoteGrouping::default());
-        assert_eq!(boxes.len(), 1);
-        assert_eq!(boxes[0].class, 1);
-        assert!((boxes[0].score - 0.6).abs() < 1e-6);
+        let groups = group_votes(&votes, &semantic, |c| c > 0, &VoteGrouping::default());
+        assert_eq!(groups.len(), 1);
+        assert_eq!(groups[0].boxed.class, 1);
+        assert!((groups[0].boxed.score - 0.6).abs() < 1e-6);
     }
 }

@@ -3,6 +3,8 @@
 //! [`MIN_POINTS`] points, and predictions inside an ignore region (KITTI's
 //! `DontCare`) or matching only such a truth box, neither count nor penalise.
 
+use serde::Serialize;
+
 use crate::detect::iou::{bev_contains, bev_iou, count_inside, iou_3d};
 use crate::frame::{Box3, Frame};
 
@@ -74,6 +76,8 @@ struct Matched {
     counted_truth: usize,
     /// Of them, matched.
     found: usize,
+    /// Per truth box of the frame: matched by a prediction of the class.
+    taken: Vec<bool>,
 }
 
 /// Greedy matching by falling score: each prediction takes the unmatched
@@ -109,6 +113,7 @@ fn match_frame(frame: &BoxFrame, class: u16, overlap: Overlap, threshold: f64) -
         scored,
         counted_truth: truth.iter().filter(|&&t| counts(t)).count(),
         found: truth.iter().filter(|&&t| taken[t] && counts(t)).count(),
+        taken,
     }
 }
 
@@ -156,4 +161,48 @@ pub fn recall(frames: &[BoxFrame], class: u16, overlap: Overlap, threshold: f64)
         total += m.counted_truth;
     }
     (total > 0).then(|| found as f64 / total as f64)
+}
+
+/// Counted truth boxes of one band of points inside them, and how many were found.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+pub struct RecallBand {
+    /// Fewest points in the band's boxes.
+    pub min_points: usize,
+    /// Most points, where bounded.
+    pub max_points: Option<usize>,
+    /// Counted truth boxes of the class in the band.
+    pub truth: usize,
+    /// Of them, matched by a prediction.
+    pub found: usize,
+}
+
+/// The bands of [`recall_by_points`]: far objects (a few points) to near ones.
+pub const POINT_BANDS: [(usize, Option<usize>); 4] =
+    [(MIN_POINTS, Some(9)), (10, Some(29)), (30, Some(99)), (100, None)];
+
+/// [`recall`] of `class` split by the points inside each truth box
+/// ([`POINT_BANDS`]): where the misses are, near or far.
+pub fn recall_by_points(frames: &[BoxFrame], class: u16, overlap: Overlap, threshold: f64) -> Vec<RecallBand> {
+    let mut bands: Vec<RecallBand> = POINT_BANDS
+        .iter()
+        .map(|&(min_points, max_points)| RecallBand {
+            min_points,
+            max_points,
+            ..RecallBand::default()
+        })
+        .collect();
+    for f in frames {
+        let m = match_frame(f, class, overlap, threshold);
+        for t in (0..f.truth.len()).filter(|&t| f.truth[t].class == class && f.counts(t)) {
+            let n = f.truth_points.get(t).copied().unwrap_or(usize::MAX);
+            if let Some(band) = bands
+                .iter_mut()
+                .find(|b| n >= b.min_points && b.max_points.is_none_or(|max| n <= max))
+            {
+                band.truth += 1;
+                band.found += usize::from(m.taken[t]);
+            }
+        }
+    }
+    bands
 }

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::boxes::{average_precision, recall, BoxFrame, Overlap};
+use super::boxes::{average_precision, recall, recall_by_points, BoxFrame, Overlap, RecallBand};
 use super::instances::{masks_from_ids, mean_ap, InstanceMask};
 use super::{purity, Confusion};
 use crate::error::{Error, Result};
@@ -100,6 +100,8 @@ pub struct ClassBoxes {
     pub ap3d_25: Option<f64>,
     /// Share of the truth boxes found at bird's-eye IoU 0.5.
     pub bev_recall50: Option<f64>,
+    /// The same, by the points inside the truth box (far objects have few).
+    pub bev_recall50_by_points: Vec<RecallBand>,
     /// Truth boxes that count (at least 5 points, outside ignore regions).
     pub truth: usize,
     /// Predicted boxes.
@@ -169,6 +171,7 @@ pub fn box_figures(frames: &[BoxFrame], classes: &ClassTable) -> BTreeMap<String
                 ap3d_50: average_precision(frames, c, Overlap::ThreeD, 0.5),
                 ap3d_25: average_precision(frames, c, Overlap::ThreeD, 0.25),
                 bev_recall50: recall(frames, c, Overlap::Bev, 0.5),
+                bev_recall50_by_points: recall_by_points(frames, c, Overlap::Bev, 0.5),
                 truth,
                 predicted: frames
                     .iter()
@@ -367,6 +370,20 @@ pub fn box_table(boxes: &BTreeMap<String, ClassBoxes>) -> String {
             v(b.ap3d_25),
             v(b.bev_recall50)
         );
+    }
+    out += "  BEV recall@0.5 by points in the truth box (found/truth):\n";
+    for (class, b) in boxes {
+        let bands: Vec<String> = b
+            .bev_recall50_by_points
+            .iter()
+            .map(|band| {
+                let range = band.max_points.map_or(format!("{}+", band.min_points), |max| {
+                    format!("{}-{max}", band.min_points)
+                });
+                format!("{range} {}/{}", band.found, band.truth)
+            })
+            .collect();
+        out += &format!("  {:<14} {}\n", class, bands.join(", "));
     }
     out
 }

@@ -12,17 +12,18 @@ use crate::runtime::{NodeBody, Operator, Role};
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "detect",
     role: Role::Operator,
-    summary: "Instances and 3D boxes: merged segments mostly of a thing class become objects (split at bird's-eye gaps), each gets a fitted box (L-shape closeness fit over yaw, trimmed extents, partial views grown to the class's typical size); or boxes from the detection head's votes, or both; thinned by NMS.",
+    summary: "Instances and 3D boxes: the points of each thing class in a merged segment become objects (split at bird's-eye gaps), each gets a fitted box (L-shape closeness fit over yaw, trimmed extents, partial views grown to the class's typical size); or boxes from the detection head's votes (refitted to their voters' points), or both; thinned by NMS.",
     params: &[
         ParamSpec { name: "boxes", kind: ParamKind::Choice(&["fitted", "learned", "both"]), default: ParamDefault::Value("\"fitted\""), doc: "where boxes come from: fitted to each instance; learned = the detection head's votes grouped (a `segment` model trained with `--task detect`); both = the two merged by NMS, fitted boxes first (a learned box adds an object no fitted box covers)" },
         ParamSpec { name: "orientation", kind: ParamKind::Choice(&["oriented", "axis-aligned"]), default: ParamDefault::Value("\"oriented\""), doc: "oriented = yaw fitted (driving); axis-aligned = the paper's indoor boxes" },
         ParamSpec { name: "partial_views", kind: ParamKind::Bool, default: ParamDefault::Value("true"), doc: "grow the box of an object seen in part to its class's typical size, from the face towards the sensor" },
         ParamSpec { name: "gap", kind: ParamKind::Float { min: 0.05, max: 5.0 }, default: ParamDefault::Value("0.3"), doc: "bird's-eye cell, metres: a segment whose footprint has a gap of a cell or more is split into objects" },
-        ParamSpec { name: "min_points", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("10"), doc: "points an object needs" },
-        ParamSpec { name: "support", kind: ParamKind::Float { min: 0.0, max: 100_000.0 }, default: ParamDefault::Value("30.0"), doc: "fitted boxes: points at which a box's score is halved (score = class confidence × n / (n + support) for n points), so boxes of many points rank first; 0 = class confidence alone" },
+        ParamSpec { name: "min_points", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("5"), doc: "points an object needs (5: as few as a truth box needs to count in `lidarflow eval`)" },
+        ParamSpec { name: "support", kind: ParamKind::Float { min: 0.0, max: 100_000.0 }, default: ParamDefault::Value("30.0"), doc: "points at which a box's score is halved (score = confidence × n / (n + support) for n points; for learned boxes n voters and the confidence their objectness times their class share), so boxes of many points rank first; 0 = confidence alone" },
         ParamSpec { name: "nms", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.1"), doc: "same-class boxes overlapping by more bird's-eye IoU keep only the best-scoring" },
         ParamSpec { name: "objectness", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.5"), doc: "learned boxes: points the head gives less objectness do not vote" },
         ParamSpec { name: "vote_radius", kind: ParamKind::Float { min: 0.05, max: 10.0 }, default: ParamDefault::Value("1.0"), doc: "learned boxes: votes for centres within this bird's-eye distance (metres) of a group's most confident vote join it" },
+        ParamSpec { name: "refit", kind: ParamKind::Bool, default: ParamDefault::Value("true"), doc: "learned boxes: refit each to the points that voted for it (the fitter's box with the head's class and score); false = the votes' mean box" },
         ParamSpec { name: "min_votes", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("10"), doc: "learned boxes: votes a group needs to become a box" },
     ],
     replicable: true,
@@ -46,6 +47,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
                 radius: p.float("vote_radius") as f32,
                 min_votes: p.int("min_votes") as usize,
             },
+            refit: p.bool("refit"),
         };
         let classes = ctx.classes.clone();
         Ok(NodeBody::Operator(Box::new(move || {
