@@ -24,7 +24,9 @@ pub struct VoteGrouping {
     /// Votes whose centres lie within this bird's-eye distance, metres, of a
     /// group's seed join the group.
     pub radius: f32,
-    /// Votes a group needs to become a box.
+    /// Votes a group needs to become a box. Default 5, as the instances'
+    /// `min_points`: on the tuning seeds 100-101 it found more far cars than
+    /// 10 did (learned recall 0.634 against 0.592) at the same AP.
     pub min_votes: usize,
 }
 
@@ -33,7 +35,7 @@ impl Default for VoteGrouping {
         Self {
             objectness: 0.5,
             radius: 1.0,
-            min_votes: 10,
+            min_votes: 5,
         }
     }
 }
@@ -165,7 +167,7 @@ mod tests {
             semantic.push(CAR);
         }
         // Too few votes, too unsure, or not a thing: no box.
-        for _ in 0..9 {
+        for _ in 0..4 {
             votes.push(vote(0.9, [30.0, 0.0, 0.8], 0.0));
             semantic.push(CAR);
         }

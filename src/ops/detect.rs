@@ -24,7 +24,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "objectness", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.5"), doc: "learned boxes: points the head gives less objectness do not vote" },
         ParamSpec { name: "vote_radius", kind: ParamKind::Float { min: 0.05, max: 10.0 }, default: ParamDefault::Value("1.0"), doc: "learned boxes: votes for centres within this bird's-eye distance (metres) of a group's most confident vote join it" },
         ParamSpec { name: "refit", kind: ParamKind::Bool, default: ParamDefault::Value("true"), doc: "learned boxes: refit each to the points that voted for it (the fitter's box with the head's class and score); false = the votes' mean box" },
-        ParamSpec { name: "min_votes", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("10"), doc: "learned boxes: votes a group needs to become a box" },
+        ParamSpec { name: "min_votes", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("5"), doc: "learned boxes: votes a group needs to become a box (5, as `min_points`)" },
     ],
     replicable: true,
     build: |p, ctx| {
