@@ -72,7 +72,7 @@ pub fn group_votes(
         grid.entry(cell(votes[i as usize].center)).or_default().push(rank);
     }
     let mut taken = vec![false; voters.len()];
-    let mut boxes = Vec::new();
+    let mut groups = Vec::new();
     for seed_rank in 0..voters.len() {
         if taken[seed_rank] {
             continue;
@@ -93,13 +93,13 @@ pub fn group_votes(
         }
         if group.len() >= config.min_votes.max(1) {
             group.sort_unstable();
-            boxes.push(VoteGroup {
+            groups.push(VoteGroup {
                 boxed: box_of_group(&group, votes, semantic),
                 voters: group,
             });
         }
     }
-    boxes
+    groups
 }
 
 /// The box a group of voters agrees on.

@@ -74,8 +74,6 @@ struct Matched {
     scored: Vec<(f32, bool)>,
     /// Truth boxes that count.
     counted_truth: usize,
-    /// Of them, matched.
-    found: usize,
     /// Per truth box of the frame: matched by a prediction of the class.
     taken: Vec<bool>,
 }
@@ -112,7 +110,6 @@ fn match_frame(frame: &BoxFrame, class: u16, overlap: Overlap, threshold: f64) -
     Matched {
         scored,
         counted_truth: truth.iter().filter(|&&t| counts(t)).count(),
-        found: truth.iter().filter(|&&t| taken[t] && counts(t)).count(),
         taken,
     }
 }
@@ -154,12 +151,13 @@ pub fn average_precision(frames: &[BoxFrame], class: u16, overlap: Overlap, thre
 /// Share of the counted truth boxes of `class` some prediction matches at
 /// `threshold`; `None` when none counts.
 pub fn recall(frames: &[BoxFrame], class: u16, overlap: Overlap, threshold: f64) -> Option<f64> {
-    let (mut found, mut total) = (0, 0);
-    for f in frames {
-        let m = match_frame(f, class, overlap, threshold);
-        found += m.found;
-        total += m.counted_truth;
-    }
+    share_found(&recall_by_points(frames, class, overlap, threshold))
+}
+
+/// The recall over all `bands` (every counted truth box lies in one band);
+/// `None` when they hold none.
+pub fn share_found(bands: &[RecallBand]) -> Option<f64> {
+    let (found, total) = bands.iter().fold((0, 0), |(f, t), b| (f + b.found, t + b.truth));
     (total > 0).then(|| found as f64 / total as f64)
 }
 

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::boxes::{average_precision, recall, recall_by_points, BoxFrame, Overlap, RecallBand};
+use super::boxes::{average_precision, recall_by_points, share_found, BoxFrame, Overlap, RecallBand};
 use super::instances::{masks_from_ids, mean_ap, InstanceMask};
 use super::{purity, Confusion};
 use crate::error::{Error, Result};
@@ -160,6 +160,8 @@ pub fn box_figures(frames: &[BoxFrame], classes: &ClassTable) -> BTreeMap<String
             continue;
         }
         let kitti = kitti_threshold(&info.name);
+        // One matching gives the recall and its split by points.
+        let by_points = recall_by_points(frames, c, Overlap::Bev, 0.5);
         out.insert(
             info.name.clone(),
             ClassBoxes {
@@ -170,8 +172,8 @@ pub fn box_figures(frames: &[BoxFrame], classes: &ClassTable) -> BTreeMap<String
                 bev_ap25: average_precision(frames, c, Overlap::Bev, 0.25),
                 ap3d_50: average_precision(frames, c, Overlap::ThreeD, 0.5),
                 ap3d_25: average_precision(frames, c, Overlap::ThreeD, 0.25),
-                bev_recall50: recall(frames, c, Overlap::Bev, 0.5),
-                bev_recall50_by_points: recall_by_points(frames, c, Overlap::Bev, 0.5),
+                bev_recall50: share_found(&by_points),
+                bev_recall50_by_points: by_points,
                 truth,
                 predicted: frames
                     .iter()
