@@ -4,9 +4,10 @@
 //! of the other. Each adjacency keeps the number of joining edges (boundary
 //! strength), the mean |cos| of the normal angle across them and the mean
 //! distance of a neighbour from the point's tangent plane (the step between
-//! the two surfaces). One pass over the k-NN graph, cluster by cluster, in
-//! parallel: a per-thread stamp array collects each cluster's neighbours
-//! without hashing or sorting the edges.
+//! the two surfaces). One pass over the k-NN graph in point order finds the
+//! edges that cross between clusters; then, cluster by cluster in parallel, a
+//! per-thread stamp array collects each cluster's neighbours without hashing
+//! or sorting the edges.
 
 use rayon::prelude::*;
 
@@ -103,6 +104,90 @@ struct Directed {
     offset_sum: f32,
 }
 
+/// Clusters per parallel task of the graph's aggregation.
+const CHUNK: usize = 512;
+
+/// Points per parallel task of the pass that finds crossing edges.
+const BLOCK: usize = 8192;
+
+/// One k-NN edge from a point of cluster `from` to a point of another cluster.
+#[derive(Debug, Clone, Copy)]
+struct Crossing {
+    from: u32,
+    to: u32,
+    cos: f32,
+    offset: f32,
+}
+
+/// The k-NN edges that leave their cluster, found in one pass over the points
+/// in their own order (the cloud's scan order keeps a point's neighbours near
+/// it in memory; visiting the points cluster by cluster jumped about). Block by
+/// block of points, each block's bucketed by the chunk of clusters they leave:
+/// `[block][chunk]`, in point order within a bucket.
+fn crossings(
+    knn: &KnnGraph,
+    k: usize,
+    cluster: &[u32],
+    chunks: usize,
+    normals: &[[f32; 3]],
+    points: &PointCloud,
+) -> Vec<Vec<Vec<Crossing>>> {
+    (0..cluster.len().div_ceil(BLOCK))
+        .into_par_iter()
+        .map(|b| {
+            let mut buckets = vec![Vec::new(); chunks];
+            for i in b * BLOCK..((b + 1) * BLOCK).min(cluster.len()) {
+                let from = cluster[i];
+                let (ni, pi) = (normals[i], points.position(i));
+                for &j in &knn.indices[i * knn.k..i * knn.k + k] {
+                    let j = j as usize;
+                    let to = cluster[j];
+                    if to == from {
+                        continue;
+                    }
+                    let nj = normals[j];
+                    let pj = points.position(j);
+                    let cos = (ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2]).abs();
+                    let offset = (ni[0] * (pj[0] - pi[0]) + ni[1] * (pj[1] - pi[1]) + ni[2] * (pj[2] - pi[2])).abs();
+                    buckets[(from as usize - 1) / CHUNK].push(Crossing { from, to, cos, offset });
+                }
+            }
+            buckets
+        })
+        .collect()
+}
+
+/// The crossings of chunk `chunk` (clusters `lo..hi`, from 0) grouped by cluster
+/// with a counting sort, in point order within a cluster, so the sums over them
+/// do not depend on the thread count: cluster `lo + c`'s are `list[start[c]..start[c + 1]]`.
+fn group_by_cluster(blocks: &[Vec<Vec<Crossing>>], chunk: usize, lo: usize, hi: usize) -> (Vec<u32>, Vec<Crossing>) {
+    let bucket = || blocks.iter().flat_map(|b| &b[chunk]);
+    // Counts at index `c + 1`, then an inclusive prefix sum.
+    let mut start = vec![0u32; hi - lo + 1];
+    for x in bucket() {
+        start[x.from as usize - lo] += 1;
+    }
+    for i in 1..start.len() {
+        start[i] += start[i - 1];
+    }
+    let mut fill = start.clone();
+    let mut list = vec![
+        Crossing {
+            from: 0,
+            to: 0,
+            cos: 0.0,
+            offset: 0.0
+        };
+        start[hi - lo] as usize
+    ];
+    for &x in bucket() {
+        let slot = &mut fill[x.from as usize - 1 - lo];
+        list[*slot as usize] = x;
+        *slot += 1;
+    }
+    (start, list)
+}
+
 /// Build the cluster graph of `cluster` (ids from 1, `clusters` of them) over
 /// the `k` nearest neighbours of each point in `knn` (at most its own k).
 pub fn cluster_graph(
@@ -113,67 +198,37 @@ pub fn cluster_graph(
     normals: &[[f32; 3]],
     points: &PointCloud,
 ) -> ClusterGraph {
-    let n = cluster.len();
     let k = k.clamp(1, knn.k.max(1)).min(knn.k);
-    // Points grouped by cluster (counting sort), so each cluster's points are a range.
-    // Counts at index `id`, then an inclusive prefix sum: cluster `id` is `start[id - 1]..start[id]`.
-    let mut start = vec![0u32; clusters + 1];
-    for &c in cluster {
-        start[c as usize] += 1;
-    }
-    for i in 1..start.len() {
-        start[i] += start[i - 1];
-    }
-    let mut fill = start.clone();
-    let mut members = vec![0u32; n];
-    for (i, &c) in cluster.iter().enumerate() {
-        let slot = &mut fill[c as usize - 1];
-        members[*slot as usize] = i as u32;
-        *slot += 1;
-    }
+    let chunk_count = clusters.div_ceil(CHUNK);
+    let blocks = crossings(knn, k, cluster, chunk_count, normals, points);
     // Directed neighbour lists per cluster, each sorted by neighbour id, in CSR
     // form: chunks of clusters in parallel, each with its own stamp array.
-    const CHUNK: usize = 512;
-    let chunks: Vec<(Vec<u32>, Vec<Directed>)> = (0..clusters.div_ceil(CHUNK))
+    let chunks: Vec<(Vec<u32>, Vec<Directed>)> = (0..chunk_count)
         .into_par_iter()
         .map_init(
             || vec![u32::MAX; clusters],
             |slot, chunk| {
                 let (lo, hi) = (chunk * CHUNK, ((chunk + 1) * CHUNK).min(clusters));
+                let (start, list) = group_by_cluster(&blocks, chunk, lo, hi);
                 let mut counts = Vec::with_capacity(hi - lo);
                 let mut flat: Vec<Directed> = Vec::new();
-                for c in lo..hi {
-                    let id = c as u32 + 1;
+                for c in 0..hi - lo {
                     let first = flat.len();
-                    for &i in &members[start[c] as usize..start[c + 1] as usize] {
-                        let i = i as usize;
-                        let (ni, pi) = (normals[i], points.position(i));
-                        for &j in &knn.indices[i * knn.k..i * knn.k + k] {
-                            let j = j as usize;
-                            let cj = cluster[j];
-                            if cj == id {
-                                continue;
-                            }
-                            let nj = normals[j];
-                            let pj = points.position(j);
-                            let cos = (ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2]).abs();
-                            let offset =
-                                (ni[0] * (pj[0] - pi[0]) + ni[1] * (pj[1] - pi[1]) + ni[2] * (pj[2] - pi[2])).abs();
-                            let s = &mut slot[cj as usize - 1];
-                            if *s == u32::MAX {
-                                *s = flat.len() as u32;
-                                flat.push(Directed {
-                                    to: cj,
-                                    edges: 0,
-                                    cos_sum: 0.0,
-                                    offset_sum: 0.0,
-                                });
-                            }
-                            let d = &mut flat[*s as usize];
-                            d.edges += 1;
-                            d.cos_sum += cos;
-                            d.offset_sum += offset;
+                    for x in &list[start[c] as usize..start[c + 1] as usize] {
+                        let s = &mut slot[x.to as usize - 1];
+                        if *s == u32::MAX {
+                            *s = flat.len() as u32;
+                            flat.push(Directed {
+                                to: x.to,
+                                edges: 0,
+                                cos_sum: 0.0,
+                                offset_sum: 0.0,
+                            });
                         }
+                        let d = &mut flat[*s as usize];
+                        d.edges += 1;
+                        d.cos_sum += x.cos;
+                        d.offset_sum += x.offset;
                     }
                     let list = &mut flat[first..];
                     for d in list.iter() {
@@ -237,4 +292,89 @@ pub fn cluster_graph(
         })
         .collect();
     ClusterGraph::from_edges(clusters, edges, cross)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use super::*;
+    use crate::rng::Rng;
+
+    /// A random cloud, clusters and k-NN lists (neighbours need not be near:
+    /// the graph only reads the lists), spanning several point blocks and
+    /// cluster chunks, against a brute-force tally of every crossing edge.
+    #[test]
+    fn graph_matches_a_brute_force_tally_across_blocks_and_chunks() {
+        let (n, k, clusters) = (3 * BLOCK + 77, 6, 2 * CHUNK + 40);
+        let mut rng = Rng::new(11, 0);
+        let mut points = PointCloud::with_capacity(n);
+        let mut normals = Vec::with_capacity(n);
+        for _ in 0..n {
+            points.push(
+                rng.range(-20.0, 20.0),
+                rng.range(-20.0, 20.0),
+                rng.range(-2.0, 2.0),
+                0.5,
+            );
+            let v = [rng.normal(), rng.normal(), rng.normal()];
+            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-6);
+            normals.push(v.map(|c| c / len));
+        }
+        // Runs of points share a cluster, as in a scan, with every id used.
+        let cluster: Vec<u32> = (0..n).map(|i| (i * clusters / n) as u32 + 1).collect();
+        // Neighbours mostly close in index (the same or the next cluster), some far.
+        let indices: Vec<u32> = (0..n * k)
+            .map(|e| {
+                let i = e / k;
+                let j = if rng.chance(0.1) {
+                    rng.below(n)
+                } else {
+                    (i + rng.below(40)).saturating_sub(20).min(n - 1)
+                };
+                j as u32
+            })
+            .collect();
+        let knn = KnnGraph {
+            k,
+            sq_dists: vec![0.0; indices.len()],
+            indices,
+        };
+        let used = 4;
+        let graph = cluster_graph(&knn, used, &cluster, clusters, &normals, &points);
+
+        let mut tally: BTreeMap<(u32, u32), (u32, f64, f64)> = BTreeMap::new();
+        let mut cross = vec![0u32; clusters];
+        for i in 0..n {
+            for &j in &knn.indices[i * k..i * k + used] {
+                let (ci, cj) = (cluster[i], cluster[j as usize]);
+                if ci == cj {
+                    continue;
+                }
+                cross[ci as usize - 1] += 1;
+                let (ni, pi, pj) = (normals[i], points.position(i), points.position(j as usize));
+                let nj = normals[j as usize];
+                let cos = (0..3).map(|a| ni[a] * nj[a]).sum::<f32>().abs() as f64;
+                let offset = (0..3).map(|a| ni[a] * (pj[a] - pi[a])).sum::<f32>().abs() as f64;
+                let t = tally.entry((ci.min(cj), ci.max(cj))).or_default();
+                t.0 += 1;
+                t.1 += cos;
+                t.2 += offset;
+            }
+        }
+        assert!(tally.len() > clusters, "the test graph should have many adjacencies");
+        assert_eq!(graph.cross, cross);
+        assert_eq!(graph.edges.len(), tally.len());
+        let mut found: Vec<&ClusterEdge> = graph.edges.iter().collect();
+        found.sort_by_key(|e| (e.a, e.b));
+        for (e, (&(a, b), &(edges, cos, offset))) in found.into_iter().zip(&tally) {
+            assert_eq!((e.a, e.b, e.edges), (a, b, edges));
+            assert!((e.mean_cos as f64 - cos / edges as f64).abs() < 1e-4, "{a}-{b} cos");
+            assert!(
+                (e.mean_offset as f64 - offset / edges as f64).abs() < 1e-3,
+                "{a}-{b} offset"
+            );
+            assert_eq!(graph.edge(a, b), Some(e));
+        }
+    }
 }
