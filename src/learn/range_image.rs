@@ -211,25 +211,44 @@ impl RangeImage {
     /// voter's. A point with no voter takes its own pixel's class.
     pub fn labels_to_points(&self, class: &[u16], score: &[f32], vote: Vote) -> (Vec<u16>, Vec<f32>) {
         use rayon::prelude::*;
-        let side = vote.window * vote.window;
+        // The range of each pixel's winner, NaN where empty (never within the cutoff):
+        // one read per window pixel instead of two dependent ones.
+        let pixel_range: Vec<f32> = self
+            .winner
+            .iter()
+            .map(|&w| {
+                if w == NONE {
+                    f32::NAN
+                } else {
+                    self.range_of_point[w as usize]
+                }
+            })
+            .collect();
         let voted: Vec<(u16, f32)> = (0..self.pixel_of_point.len())
             .into_par_iter()
             .map_init(
-                || (Vec::with_capacity(side), Vec::with_capacity(vote.k)),
-                |(candidates, tally), i| self.vote_one(i, class, score, vote, candidates, tally),
+                || {
+                    (
+                        Vec::with_capacity(vote.window * vote.window),
+                        Vec::with_capacity(vote.k),
+                    )
+                },
+                |(nearest, tally), i| self.vote_one(i, &pixel_range, class, score, vote, nearest, tally),
             )
             .collect();
         voted.into_iter().unzip()
     }
 
     /// The vote of point `i` (class 0 for a point outside the image).
+    #[allow(clippy::too_many_arguments)]
     fn vote_one(
         &self,
         i: usize,
+        pixel_range: &[f32],
         class: &[u16],
         score: &[f32],
         vote: Vote,
-        candidates: &mut Vec<(f32, usize)>,
+        nearest: &mut Vec<(f32, usize)>,
         tally: &mut Vec<(u16, u32, f32)>,
     ) -> (u16, f32) {
         let (rows, cols) = (self.view.rows as isize, self.view.cols as isize);
@@ -240,7 +259,7 @@ impl RangeImage {
         }
         let (row, col) = ((p as isize) / cols, (p as isize) % cols);
         let r = self.range_of_point[i];
-        candidates.clear();
+        nearest.clear();
         for rr in (row - half).max(0)..=(row + half).min(rows - 1) {
             for dc in -half..=half {
                 let c = col + dc;
@@ -252,22 +271,24 @@ impl RangeImage {
                     continue;
                 };
                 let q = (rr * cols + c) as usize;
-                let w = self.winner[q];
-                if w == NONE {
-                    continue;
-                }
-                let d = (self.range_of_point[w as usize] - r).abs();
+                let d = (pixel_range[q] - r).abs();
                 if d <= vote.cutoff {
-                    candidates.push((d, q));
+                    nearest.push((d, q));
                 }
             }
         }
-        if candidates.is_empty() {
+        // The k nearest by (range difference, pixel): a selection, then a sort of those k only.
+        let nearer = |a: &(f32, usize), b: &(f32, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        if vote.k > 0 && nearest.len() > vote.k {
+            nearest.select_nth_unstable_by(vote.k - 1, nearer);
+        }
+        nearest.truncate(vote.k);
+        nearest.sort_unstable_by(nearer);
+        if nearest.is_empty() {
             return (class[p as usize], score[p as usize]);
         }
-        candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         tally.clear();
-        for &(_, q) in candidates.iter().take(vote.k) {
+        for &(_, q) in nearest.iter() {
             match tally.iter_mut().find(|t| t.0 == class[q]) {
                 Some(t) => {
                     t.1 += 1;
