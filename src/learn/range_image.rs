@@ -213,17 +213,7 @@ impl RangeImage {
         use rayon::prelude::*;
         // The range of each pixel's winner, NaN where empty (never within the cutoff):
         // one read per window pixel instead of two dependent ones.
-        let pixel_range: Vec<f32> = self
-            .winner
-            .iter()
-            .map(|&w| {
-                if w == NONE {
-                    f32::NAN
-                } else {
-                    self.range_of_point[w as usize]
-                }
-            })
-            .collect();
+        let pixel_range = self.per_pixel(&self.range_of_point, f32::NAN);
         let voted: Vec<(u16, f32)> = (0..self.pixel_of_point.len())
             .into_par_iter()
             .map_init(

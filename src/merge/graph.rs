@@ -46,8 +46,6 @@ impl ClusterGraph {
     /// `a < b`) and cross-edge counts per cluster.
     pub fn from_edges(clusters: usize, edges: Vec<ClusterEdge>, cross: Vec<u32>) -> Self {
         assert_eq!(cross.len(), clusters, "one cross-edge count per cluster");
-        // Counts at index `id`, then an inclusive prefix sum: cluster `id`'s edges are `offsets[id - 1]..offsets[id]`.
-        let mut offsets = vec![0u32; clusters + 1];
         for e in &edges {
             assert!(
                 e.a < e.b && e.b as usize <= clusters,
@@ -55,12 +53,12 @@ impl ClusterGraph {
                 e.a,
                 e.b
             );
-            offsets[e.a as usize] += 1;
-            offsets[e.b as usize] += 1;
         }
-        for i in 1..offsets.len() {
-            offsets[i] += offsets[i - 1];
-        }
+        // Cluster `id`'s edges are `offsets[id - 1]..offsets[id]`.
+        let offsets = starts_by_key(
+            clusters,
+            edges.iter().flat_map(|e| [e.a as usize - 1, e.b as usize - 1]),
+        );
         let mut fill = offsets.clone();
         let mut incident = vec![0u32; offsets[clusters] as usize];
         for (k, e) in edges.iter().enumerate() {
@@ -93,6 +91,20 @@ impl ClusterGraph {
             .map(|&e| &self.edges[e as usize])
             .find(|e| e.a == a && e.b == b)
     }
+}
+
+/// The first half of a counting sort: for items with keys in `0..keys`, the
+/// starts of each key's run once the items are placed in key order (key `c`'s
+/// are `start[c]..start[c + 1]`).
+fn starts_by_key(keys: usize, of: impl Iterator<Item = usize>) -> Vec<u32> {
+    let mut start = vec![0u32; keys + 1];
+    for c in of {
+        start[c + 1] += 1;
+    }
+    for i in 1..start.len() {
+        start[i] += start[i - 1];
+    }
+    start
 }
 
 /// Directed counts from one cluster to a neighbour.
@@ -162,14 +174,7 @@ fn crossings(
 /// do not depend on the thread count: cluster `lo + c`'s are `list[start[c]..start[c + 1]]`.
 fn group_by_cluster(blocks: &[Vec<Vec<Crossing>>], chunk: usize, lo: usize, hi: usize) -> (Vec<u32>, Vec<Crossing>) {
     let bucket = || blocks.iter().flat_map(|b| &b[chunk]);
-    // Counts at index `c + 1`, then an inclusive prefix sum.
-    let mut start = vec![0u32; hi - lo + 1];
-    for x in bucket() {
-        start[x.from as usize - lo] += 1;
-    }
-    for i in 1..start.len() {
-        start[i] += start[i - 1];
-    }
+    let start = starts_by_key(hi - lo, bucket().map(|x| x.from as usize - 1 - lo));
     let mut fill = start.clone();
     let mut list = vec![
         Crossing {
