@@ -10,6 +10,7 @@ use std::sync::Arc;
 use common::root;
 use lidarflow::eval::evaluate_logs;
 use lidarflow::io::drive_log::DriveLogWriter;
+use lidarflow::learn::{cpu_device, SegmentModel};
 use lidarflow::ops::{BuildContext, SimSource};
 use lidarflow::pipeline::PipelineFile;
 use lidarflow::sim::SimConfig;
@@ -92,6 +93,54 @@ fn the_shipped_detection_model_boxes_the_cars_of_a_held_out_drive_from_its_votes
         car.predicted,
         car.truth
     );
+}
+
+#[test]
+fn the_direct_backend_labels_a_held_out_frame_as_burn_does() {
+    // `segment.backend = "direct"` (the default) runs lidarflow's own convolutions over
+    // the burn weights; burn's Flex backend is the reference. Sums in another order
+    // may flip a point whose two best classes tie to float rounding, no more.
+    let classes = ClassTable::default();
+    let config = SimConfig {
+        seed: 7,
+        labels: LabelCount::Count(20),
+        ..Default::default()
+    };
+    let mut frame = lidarflow::sim::Simulator::new(config, &classes).frame(0);
+    lidarflow::geometry::annotate(&mut frame, lidarflow::geometry::GeometryConfig::default());
+    let a = &frame.annotations;
+    let (normals, curvature) = (a.normals.as_deref(), a.curvature.as_deref());
+    for model in ["models/sim-range-20", "models/sim-range-det-20"] {
+        let flex = SegmentModel::load(&root().join(model), &cpu_device("flex").unwrap(), &classes).unwrap();
+        let direct = flex.clone().with_direct_inference();
+        let want = flex.predict(&frame.points, frame.sensor_origin, normals, curvature);
+        let got = direct.predict(&frame.points, frame.sensor_origin, normals, curvature);
+        let n = frame.points.len();
+        let differ = want.semantic.iter().zip(&got.semantic).filter(|(a, b)| a != b).count();
+        assert!(
+            differ * 1000 <= n,
+            "{model}: {differ} of {n} points labelled differently"
+        );
+        let worst = want
+            .score
+            .iter()
+            .zip(&got.score)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(worst < 1e-3, "{model}: scores differ by up to {worst}");
+        assert_eq!(want.votes.is_some(), got.votes.is_some(), "{model}: votes");
+        for (w, g) in want.votes.iter().flatten().zip(got.votes.iter().flatten()) {
+            // Yaw lives in [0, π): a box turned by π is the same box.
+            let yaw = (w.yaw - g.yaw).abs();
+            let yaw = yaw.min(std::f32::consts::PI - yaw);
+            let centre = (0..3).map(|i| (w.center[i] - g.center[i]).abs()).fold(0f32, f32::max);
+            let objectness = (w.objectness - g.objectness).abs();
+            assert!(
+                objectness < 1e-3 && centre < 1e-2 && yaw < 1e-2,
+                "{model}: votes {w:?} against {g:?}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -72,12 +72,15 @@ pub fn run(b: &SegmentBench) -> Result<String> {
         rayon::current_num_threads(),
         b.runs
     );
-    for backend in ["flex", "ndarray"] {
-        let device = cpu_device(backend)?;
-        let model = match &b.model {
+    for backend in ["direct", "flex", "ndarray"] {
+        let device = cpu_device(if backend == "direct" { "flex" } else { backend })?;
+        let mut model = match &b.model {
             Some(dir) => SegmentModel::load(dir, &device, &classes)?,
             None => fresh_model(&classes, &device),
         };
+        if backend == "direct" {
+            model = model.with_direct_inference();
+        }
         let mut times = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
         for run in 0..=b.runs {
             let t0 = Instant::now();
@@ -204,5 +207,6 @@ fn fresh_model(classes: &ClassTable, device: &burn::tensor::Device) -> SegmentMo
         ),
         net: net.init(device),
         device: device.clone(),
+        packed: None,
     }
 }

@@ -309,6 +309,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         ),
         net: trainer.net,
         device,
+        packed: None,
     };
     model.save(&args.out)?;
     println!(

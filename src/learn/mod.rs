@@ -4,7 +4,9 @@
 //! [`range_image`] lays a cloud out as a rings × azimuth image and takes
 //! labels back to every point; [`range_net`] is the `range` backbone, a conv2d
 //! U-Net with the paper's reconstruction attention, presence and cluster
-//! heads, and a detection head when trained for it; [`detection`] encodes
+//! heads, and a detection head when trained for it; [`direct_conv`] runs its
+//! convolutions for inference without burn (the `segment` operator's default,
+//! measured 0.3-0.4× Flex's time); [`detection`] encodes
 //! boxes for that head and holds its losses; [`losses`] holds the loss
 //! functions; [`dataset`] runs the front end over drive logs into training
 //! frames; [`train`] is the trainer with the six
@@ -16,6 +18,7 @@
 
 pub mod dataset;
 pub mod detection;
+pub mod direct_conv;
 pub mod losses;
 pub mod model;
 pub mod range_image;

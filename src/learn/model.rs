@@ -5,14 +5,16 @@
 //! detection head, per-point votes).
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::detection::{self, PixelRays};
 use super::range_image::{RangeImage, RangeView, Vote, INPUT_CHANNELS};
-use super::range_net::{RangeNet, RangeNetConfig};
+use super::range_net::{PackedRangeNet, RangeNet, RangeNetConfig};
 use crate::error::{Error, Result};
 use crate::frame::{ClassTable, ObjectVote, PointCloud, UNLABELLED};
 
@@ -49,6 +51,9 @@ pub struct SegmentModel {
     pub net: RangeNet,
     /// Where its tensors live.
     pub device: Device,
+    /// The network packed for [`super::direct_conv`], when inference runs there
+    /// instead of on `device` ([`SegmentModel::with_direct_inference`]).
+    pub packed: Option<Arc<PackedRangeNet>>,
 }
 
 /// A prediction for every point of a cloud.
@@ -166,7 +171,16 @@ impl SegmentModel {
             card,
             net,
             device: device.clone(),
+            packed: None,
         })
+    }
+
+    /// Run inference through [`super::direct_conv`] rather than burn: the same
+    /// outputs to float rounding, in less time on the CPU (`lidarflow bench
+    /// segment`). Training still runs in burn on `device`.
+    pub fn with_direct_inference(mut self) -> Self {
+        self.packed = Some(Arc::new(self.net.packed()));
+        self
     }
 
     /// The input tensor of one image.
@@ -181,30 +195,40 @@ impl SegmentModel {
     /// Class and probability per pixel of an image (class 0 on empty pixels),
     /// from P_out, and the detection head's output where there is one.
     pub fn classify_pixels(&self, image: &RangeImage, features: Vec<f32>) -> PixelPrediction {
-        let out = self.net.forward(self.input(features), 0);
-        let detection = out
-            .detection
-            .map(|d| d.into_data().try_into_vec::<f32>().expect("float detection output"));
+        let floats = |t: Tensor<4>| t.into_data().try_into_vec::<f32>().expect("float network output");
+        let (logits, detection) = match &self.packed {
+            Some(packed) => {
+                let out = packed.forward(&features, image.view.rows, image.view.cols);
+                (out.logits, out.detection)
+            }
+            None => {
+                let out = self.net.forward(self.input(features), 0);
+                (floats(out.logits), out.detection.map(floats))
+            }
+        };
         let classes = self.card.net.classes;
-        let logits: Vec<f32> = out.logits.into_data().try_into_vec::<f32>().expect("float logits");
         let plane = image.view.pixels();
         let mut class = vec![UNLABELLED; plane];
         let mut score = vec![0f32; plane];
-        for p in 0..plane {
-            if image.winner[p] == super::range_image::NONE {
-                continue;
-            }
-            let (mut best, mut best_logit) = (0, f32::NEG_INFINITY);
-            for c in 0..classes {
-                let l = logits[c * plane + p];
-                if l > best_logit {
-                    (best, best_logit) = (c, l);
+        // Per pixel and independent; in parallel, as the 19 exponentials a pixel
+        // cost as much as a small layer of the network.
+        class
+            .par_iter_mut()
+            .zip(score.par_iter_mut())
+            .enumerate()
+            .filter(|(p, _)| image.winner[*p] != super::range_image::NONE)
+            .for_each(|(p, (class, score))| {
+                let (mut best, mut best_logit) = (0, f32::NEG_INFINITY);
+                for c in 0..classes {
+                    let l = logits[c * plane + p];
+                    if l > best_logit {
+                        (best, best_logit) = (c, l);
+                    }
                 }
-            }
-            let sum: f32 = (0..classes).map(|c| (logits[c * plane + p] - best_logit).exp()).sum();
-            class[p] = best as u16 + 1;
-            score[p] = 1.0 / sum;
-        }
+                let sum: f32 = (0..classes).map(|c| (logits[c * plane + p] - best_logit).exp()).sum();
+                *class = best as u16 + 1;
+                *score = 1.0 / sum;
+            });
         PixelPrediction {
             class,
             score,

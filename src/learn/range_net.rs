@@ -18,6 +18,7 @@ use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::{activation, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use super::direct_conv::{self, DirectConv, Planes};
 use super::range_image::{FEATURE_NORMAL, FEATURE_X, INPUT_CHANNELS};
 
 /// Shape of a [`RangeNet`].
@@ -48,16 +49,7 @@ impl RangeNetConfig {
     /// Build the network with fresh weights on `device`.
     pub fn init(&self, device: &Device) -> RangeNet {
         let w = &self.widths;
-        let conv = |cin: usize, cout: usize, k: usize, stride: usize| {
-            Conv2dConfig::new([cin, cout], [k, k])
-                .with_stride([stride, stride])
-                .with_padding(if k == 1 {
-                    PaddingConfig2d::Valid
-                } else {
-                    PaddingConfig2d::Explicit(1, 1, 1, 1)
-                })
-                .init(device)
-        };
+        let conv = |cin: usize, cout: usize, k: usize, stride: usize| conv2d(cin, cout, k, stride, device);
         let block = |c: usize| ResidualBlock {
             first: conv(c, c, 3, 1),
             second: conv(c, c, 3, 1),
@@ -81,6 +73,18 @@ impl RangeNetConfig {
             detection: self.detection.then(|| DetectionHead::new(w[0], device)),
         }
     }
+}
+
+/// A `k` × `k` convolution of the net (`k` 1 or 3), padded so that stride 1 keeps the size.
+pub(crate) fn conv2d(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Conv2d {
+    Conv2dConfig::new([cin, cout], [k, k])
+        .with_stride([stride, stride])
+        .with_padding(if k == 1 {
+            PaddingConfig2d::Valid
+        } else {
+            PaddingConfig2d::Explicit(1, 1, 1, 1)
+        })
+        .init(device)
 }
 
 /// The detection head over the last decoder features and each pixel's normal
@@ -276,6 +280,81 @@ impl RangeNet {
     }
 }
 
+/// A [`RangeNet`]'s inference path packed for [`direct_conv`]: the same
+/// layers in the same order as [`RangeNet::forward`] with no reconstruction,
+/// giving P_out's logits and the detection head's output. Built once per
+/// model ([`RangeNet::packed`]); a change to the forward pass is a change here
+/// too, and `packed_forward_equals_burns` checks the two agree.
+#[derive(Debug, Clone)]
+pub struct PackedRangeNet {
+    stem: DirectConv,
+    /// Per level, the residual block's two convolutions.
+    encoder: Vec<[DirectConv; 2]>,
+    down: Vec<DirectConv>,
+    decoder: Vec<DirectConv>,
+    head: DirectConv,
+    /// The detection head's 3 × 3 and 1 × 1 convolutions.
+    detection: Option<[DirectConv; 2]>,
+}
+
+/// What [`PackedRangeNet::forward`] gives, channel-major.
+#[derive(Debug, Clone)]
+pub struct PackedOutput {
+    /// Per-pixel logits `[classes, rows, cols]`.
+    pub logits: Vec<f32>,
+    /// The detection head's output `[detection::CHANNELS, rows, cols]`, when the network has one.
+    pub detection: Option<Vec<f32>>,
+}
+
+impl RangeNet {
+    /// This network's inference path packed for [`direct_conv`].
+    pub fn packed(&self) -> PackedRangeNet {
+        PackedRangeNet {
+            stem: DirectConv::from_burn(&self.stem),
+            encoder: self
+                .encoder
+                .iter()
+                .map(|b| [DirectConv::from_burn(&b.first), DirectConv::from_burn(&b.second)])
+                .collect(),
+            down: self.down.iter().map(DirectConv::from_burn).collect(),
+            decoder: self.decoder.iter().map(DirectConv::from_burn).collect(),
+            head: DirectConv::from_burn(&self.head),
+            detection: self
+                .detection
+                .as_ref()
+                .map(|d| [DirectConv::from_burn(&d.hidden), DirectConv::from_burn(&d.out)]),
+        }
+    }
+}
+
+impl PackedRangeNet {
+    /// Forward one image's `features` (`[INPUT_CHANNELS, rows, cols]`, rows and
+    /// columns divisible by 2^(levels − 1)).
+    pub fn forward(&self, features: &[f32], rows: usize, cols: usize) -> PackedOutput {
+        let input = Planes::from_channel_major(features, INPUT_CHANNELS, rows, cols);
+        let mut skips: Vec<Planes> = Vec::with_capacity(self.encoder.len());
+        for (level, [first, second]) in self.encoder.iter().enumerate() {
+            let x = match skips.last() {
+                None => self.stem.forward(&[&input], None, true),
+                Some(above) => self.down[level - 1].forward(&[above], None, true),
+            };
+            let y = first.forward(&[&x], None, true);
+            skips.push(second.forward(&[&y], Some(&x), true));
+        }
+        let mut x = skips.pop().expect("at least one level");
+        for (conv, skip) in self.decoder.iter().zip(skips.iter().rev()) {
+            x = conv.forward(&[&x.upsampled(), skip], None, true);
+        }
+        let logits = self.head.forward(&[&x], None, false).to_channel_major();
+        let detection = self.detection.as_ref().map(|[hidden, out]| {
+            let normals = direct_conv::ray_frame_normal(&input, FEATURE_X, FEATURE_NORMAL);
+            let hidden = hidden.forward(&[&x, &normals], None, true);
+            out.forward(&[&hidden], None, false).to_channel_major()
+        });
+        PackedOutput { logits, detection }
+    }
+}
+
 /// Nearest-neighbour ×2 upsampling of `[b, c, h, w]`.
 fn upsample(x: Tensor<4>) -> Tensor<4> {
     let [b, c, h, w] = x.dims();
@@ -288,6 +367,46 @@ fn upsample(x: Tensor<4>) -> Tensor<4> {
 mod tests {
     use super::*;
     use burn::tensor::TensorData;
+
+    #[test]
+    fn packed_forward_equals_burns() {
+        // Three levels and a detection head, on an image whose columns are no multiple of 16 at any level.
+        let device = Device::flex();
+        let config = RangeNetConfig {
+            widths: vec![4, 8, 12],
+            classes: 5,
+            attention: 4,
+            detection: true,
+        };
+        let net = config.init(&device);
+        let (rows, cols) = (8, 40);
+        let features: Vec<f32> = (0..INPUT_CHANNELS * rows * cols)
+            .map(|i| ((i * 7919) % 997) as f32 / 997.0 - 0.5)
+            .collect();
+        let input = Tensor::<4>::from_data(
+            TensorData::new(features.clone(), [1, INPUT_CHANNELS, rows, cols]),
+            &device,
+        );
+        let reference = net.forward(input, 0);
+        let packed = net.packed().forward(&features, rows, cols);
+        let pairs = [
+            (packed.logits, reference.logits),
+            (
+                packed.detection.expect("a detection head"),
+                reference.detection.expect("a detection head"),
+            ),
+        ];
+        for (direct, burn) in pairs {
+            let burn: Vec<f32> = burn.into_data().try_into_vec::<f32>().expect("f32");
+            assert_eq!(direct.len(), burn.len());
+            let worst = direct
+                .iter()
+                .zip(&burn)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-4, "largest difference from burn: {worst}");
+        }
+    }
 
     #[test]
     fn the_head_sees_normals_in_the_frame_of_their_ray() {

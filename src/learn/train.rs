@@ -981,6 +981,7 @@ mod tests {
             card: card.clone(),
             net: seg.net.valid(),
             device: Device::flex(),
+            packed: None,
         }
         .save(dir.path())
         .unwrap();
@@ -1029,6 +1030,7 @@ mod tests {
             ),
             net: trainer.net.valid(),
             device: Device::flex(),
+            packed: None,
         };
         let dir = tempfile::tempdir().unwrap();
         model.save(dir.path()).unwrap();

@@ -14,7 +14,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
     summary: "Labels every point with the trained network (a `lidarflow train` model directory): semantic class and its softmax score; the range backbone labels pixels, then each point votes among its nearest pixels by range. A model trained with `--task detect` also gives each point its vote for an object's box, which `detect` groups into learned boxes.",
     params: &[
         ParamSpec { name: "model", kind: ParamKind::Path, default: ParamDefault::Value("\"models/sim-range-20\""), doc: "model directory (model.json + model.bpk), relative to the working directory; the default is the shipped model (simulated drives, 20 weak labels per frame)" },
-        ParamSpec { name: "backend", kind: ParamKind::Choice(&["flex", "ndarray"]), default: ParamDefault::Value("\"flex\""), doc: "burn CPU backend: flex (faster here, `lidarflow bench segment`) or ndarray" },
+        ParamSpec { name: "backend", kind: ParamKind::Choice(&["direct", "flex", "ndarray"]), default: ParamDefault::Value("\"direct\""), doc: "where the network runs: direct (lidarflow's own register-blocked convolutions over the burn weights, the fastest here: `lidarflow bench segment`), or burn's CPU backends flex and ndarray; all three give the same labels to float rounding" },
         ParamSpec { name: "vote_k", kind: ParamKind::Int { min: 1, max: 49 }, default: ParamDefault::Optional, doc: "pixels voting for each point (unset = the model's, 5)" },
         ParamSpec { name: "vote_window", kind: ParamKind::Int { min: 1, max: 15 }, default: ParamDefault::Optional, doc: "side of the image window the voters come from, odd (unset = the model's, 5)" },
         ParamSpec { name: "vote_cutoff", kind: ParamKind::Float { min: 0.0, max: 100.0 }, default: ParamDefault::Optional, doc: "largest range difference of a voter, metres (unset = the model's, 1.0)" },
@@ -29,8 +29,13 @@ pub(super) const SPEC: OpSpec = OpSpec {
                 dir.display()
             )));
         }
-        let device = cpu_device(p.str("backend"))?;
+        let backend = p.str("backend");
+        // The direct path reads the weights through burn once, then runs without it.
+        let device = cpu_device(if backend == "direct" { "flex" } else { backend })?;
         let mut model = SegmentModel::load(&dir, &device, &ctx.classes)?;
+        if backend == "direct" {
+            model = model.with_direct_inference();
+        }
         let v = model.card.vote;
         let window = p.optional_int("vote_window").map_or(v.window, |w| w as usize);
         if window % 2 == 0 {
