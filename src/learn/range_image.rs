@@ -238,7 +238,7 @@ impl RangeImage {
         class: &[u16],
         score: &[f32],
         vote: Vote,
-        nearest: &mut Vec<(f32, usize)>,
+        nearest: &mut Vec<u64>,
         tally: &mut Vec<(u16, u32, f32)>,
     ) -> (u16, f32) {
         let (rows, cols) = (self.view.rows as isize, self.view.cols as isize);
@@ -263,22 +263,23 @@ impl RangeImage {
                 let q = (rr * cols + c) as usize;
                 let d = (pixel_range[q] - r).abs();
                 if d <= vote.cutoff {
-                    nearest.push((d, q));
+                    // (range difference, pixel) as one integer: a non-negative
+                    // float orders like its bits, so one compare orders both.
+                    nearest.push((d.to_bits() as u64) << 32 | q as u64);
                 }
             }
         }
-        // The k nearest by (range difference, pixel): a selection, then a sort of those k only.
-        let nearer = |a: &(f32, usize), b: &(f32, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        // The k nearest: a selection, then a sort of those k only.
         if vote.k > 0 && nearest.len() > vote.k {
-            nearest.select_nth_unstable_by(vote.k - 1, nearer);
+            nearest.select_nth_unstable(vote.k - 1);
         }
         nearest.truncate(vote.k);
-        nearest.sort_unstable_by(nearer);
+        nearest.sort_unstable();
         if nearest.is_empty() {
             return (class[p as usize], score[p as usize]);
         }
         tally.clear();
-        for &(_, q) in nearest.iter() {
+        for q in nearest.iter().map(|&key| key as u32 as usize) {
             match tally.iter_mut().find(|t| t.0 == class[q]) {
                 Some(t) => {
                     t.1 += 1;
