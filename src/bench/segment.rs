@@ -16,7 +16,7 @@ use lidarflow::learn::dataset::{load, DataSpec, FrontEnd, TrainingFrame};
 use lidarflow::learn::detection::{votes_of_points, PixelRays};
 use lidarflow::learn::model::{ModelCard, SegmentModel};
 use lidarflow::learn::range_image::RangeView;
-use lidarflow::learn::range_net::RangeNetConfig;
+use lidarflow::learn::range_net::{LevelTimes, PackedRangeNet, RangeNetConfig};
 use lidarflow::learn::train::{cluster_distributions, TrainConfig, Trainer};
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::weak_labels::LabelCount;
@@ -72,6 +72,7 @@ pub fn run(b: &SegmentBench) -> Result<String> {
         rayon::current_num_threads(),
         b.runs
     );
+    let mut levels = String::new();
     for backend in ["direct", "flex", "ndarray"] {
         let device = cpu_device(if backend == "direct" { "flex" } else { backend })?;
         let mut model = match &b.model {
@@ -107,7 +108,11 @@ pub fn run(b: &SegmentBench) -> Result<String> {
         }
         let [f, n, l, t] = times.map(median);
         out += &format!("| {backend} | {f:.1} | {n:.1} | {l:.1} | {t:.1} |\n");
+        if let Some(packed) = &model.packed {
+            levels = by_level(packed, &model, &frame, &normals, &curvature, b.runs);
+        }
     }
+    out += &levels;
 
     // Training: steps per second on one simulated frame and its augmented copy.
     let sim = Simulator::new(
@@ -136,6 +141,46 @@ pub fn run(b: &SegmentBench) -> Result<String> {
         out += &pseudo_labels_with_mseg(b, &classes)?;
     }
     Ok(out)
+}
+
+/// The direct network's time by level (medians of `runs` passes), as a table.
+fn by_level(
+    packed: &PackedRangeNet,
+    model: &SegmentModel,
+    frame: &Frame,
+    normals: &[[f32; 3]],
+    curvature: &[f32],
+    runs: usize,
+) -> String {
+    let view = model.card.view;
+    let image = view.project(&frame.points, frame.sensor_origin);
+    let features = image.features(&frame.points, Some(normals), Some(curvature));
+    let passes: Vec<LevelTimes> = (0..=runs)
+        .map(|_| packed.forward(&features, view.rows, view.cols).times)
+        .skip(1) // warm-up
+        .collect();
+    let widths = &model.card.net.widths;
+    let mut out = format!(
+        "\ndirect network by level, median of {runs}\n| level | image | channels | encoder ms | decoder ms |\n|---|---|---|---|---|\n"
+    );
+    for (level, &width) in widths.iter().enumerate() {
+        let encoder = median(passes.iter().map(|t| t.encoder[level]).collect());
+        let decoder = passes[0].decoder.get(level).map_or("-".to_string(), |_| {
+            format!("{:.1}", median(passes.iter().map(|t| t.decoder[level]).collect()))
+        });
+        out += &format!(
+            "| {level} | {} × {} | {width} | {encoder:.1} | {decoder} |\n",
+            view.rows >> level,
+            view.cols >> level
+        );
+    }
+    let heads = median(passes.iter().map(|t| t.heads).collect());
+    let layout = median(passes.iter().map(|t| t.layout).collect());
+    out += &format!(
+        "heads (logits{}) {heads:.1} ms, layout in and out {layout:.1} ms\n",
+        if packed.has_detection() { " and detection" } else { "" }
+    );
+    out
 }
 
 /// Pseudo-label coverage and precision of the merge alone and with M_seg from

@@ -12,6 +12,8 @@
 //! embedding averaged over a cluster into cluster logits. Trained with
 //! `--task detect`, a detection head over the same features as well.
 
+use std::time::Instant;
+
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
@@ -304,6 +306,22 @@ pub struct PackedOutput {
     pub logits: Vec<f32>,
     /// The detection head's output `[detection::CHANNELS, rows, cols]`, when the network has one.
     pub detection: Option<Vec<f32>>,
+    /// Where the pass spent its time.
+    pub times: LevelTimes,
+}
+
+/// Milliseconds of one [`PackedRangeNet::forward`] by level, finest first
+/// (`lidarflow bench segment` prints them).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LevelTimes {
+    /// Per level: its stem or stride-2 convolution and its residual block.
+    pub encoder: Vec<f64>,
+    /// Per level but the coarsest: the upsampling and the decoder convolution that end there.
+    pub decoder: Vec<f64>,
+    /// The 1 × 1 logits head, and the detection head where there is one.
+    pub heads: f64,
+    /// Laying the input out and the outputs back, channel-major.
+    pub layout: f64,
 }
 
 impl RangeNet {
@@ -328,10 +346,24 @@ impl RangeNet {
 }
 
 impl PackedRangeNet {
+    /// Whether the network has the detection head.
+    pub fn has_detection(&self) -> bool {
+        self.detection.is_some()
+    }
+
     /// Forward one image's `features` (`[INPUT_CHANNELS, rows, cols]`, rows and
     /// columns divisible by 2^(levels − 1)).
     pub fn forward(&self, features: &[f32], rows: usize, cols: usize) -> PackedOutput {
+        let mut times = LevelTimes::default();
+        let mut clock = Instant::now();
+        let mut lap = || {
+            let now = Instant::now();
+            let ms = now.duration_since(clock).as_secs_f64() * 1e3;
+            clock = now;
+            ms
+        };
         let input = Planes::from_channel_major(features, INPUT_CHANNELS, rows, cols);
+        times.layout += lap();
         let mut skips: Vec<Planes> = Vec::with_capacity(self.encoder.len());
         for (level, [first, second]) in self.encoder.iter().enumerate() {
             let x = match skips.last() {
@@ -340,18 +372,28 @@ impl PackedRangeNet {
             };
             let y = first.forward(&[&x], None, true);
             skips.push(second.forward(&[&y], Some(&x), true));
+            times.encoder.push(lap());
         }
         let mut x = skips.pop().expect("at least one level");
-        for (conv, skip) in self.decoder.iter().zip(skips.iter().rev()) {
+        times.decoder = vec![0.0; skips.len()];
+        for (level, (conv, skip)) in self.decoder.iter().zip(skips.iter().rev()).enumerate() {
             x = conv.forward(&[&x.upsampled(), skip], None, true);
+            times.decoder[skips.len() - 1 - level] = lap();
         }
-        let logits = self.head.forward(&[&x], None, false).to_channel_major();
+        let logits = self.head.forward(&[&x], None, false);
         let detection = self.detection.as_ref().map(|[hidden, out]| {
             let normals = direct_conv::ray_frame_normal(&input, FEATURE_X, FEATURE_NORMAL);
             let hidden = hidden.forward(&[&x, &normals], None, true);
-            out.forward(&[&hidden], None, false).to_channel_major()
+            out.forward(&[&hidden], None, false)
         });
-        PackedOutput { logits, detection }
+        times.heads = lap();
+        let (logits, detection) = (logits.to_channel_major(), detection.map(|d| d.to_channel_major()));
+        times.layout += lap();
+        PackedOutput {
+            logits,
+            detection,
+            times,
+        }
     }
 }
 
