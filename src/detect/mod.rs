@@ -236,7 +236,11 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
         ));
     };
     let p = &frame.points;
-    let ground = GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes);
+    // Fitted and refitted boxes reach down to the ground; learned boxes kept as
+    // the head voted them need no grid.
+    let ground = (config.source != BoxSource::Learned || config.refit)
+        .then(|| GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes));
+    let ground = ground.as_ref();
     let (instance, fitted) = if config.source == BoxSource::Learned {
         // The instances still label the points; only their fitted boxes are not wanted.
         let (instance, _) = instances_of_classes(p, semantic, segment, config, classes);
@@ -247,7 +251,7 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
             semantic,
             segment,
             a.semantic_score.as_deref(),
-            &ground,
+            ground.expect("built for fitted boxes"),
             config,
             classes,
         )
@@ -267,7 +271,7 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
                 .iter()
                 .map(|group| {
                     let mut b = if config.refit {
-                        refit_to_voters(p, group, &ground, config, classes)
+                        refit_to_voters(p, group, ground.expect("built for the refit"), config, classes)
                     } else {
                         group.boxed
                     };
