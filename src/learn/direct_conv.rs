@@ -232,6 +232,12 @@ impl DirectConv {
     /// If the inputs' channels do not add up to the weights', their sizes
     /// differ, or `residual` is not shaped as the output.
     pub fn forward(&self, inputs: &[&Planes], residual: Option<&Planes>, relu: bool) -> Planes {
+        self.forward_with(inputs, residual, relu, fma_available())
+    }
+
+    /// [`DirectConv::forward`] on the AVX2 + FMA kernel if `fma` (which the
+    /// caller has checked the CPU has), else on the portable one.
+    fn forward_with(&self, inputs: &[&Planes], residual: Option<&Planes>, relu: bool, fma: bool) -> Planes {
         let channels: usize = inputs.iter().map(|p| p.channels).sum();
         assert_eq!(channels, self.inputs, "direct convolution: input channels");
         let (rows, cols) = (inputs[0].rows, inputs[0].cols);
@@ -267,7 +273,6 @@ impl DirectConv {
                 _ => Source::stride_two(&deinterleaved[i], p, half),
             })
             .collect();
-        let fma = fma_available();
         let task = RowTask {
             conv: self,
             sources: &sources,
@@ -283,7 +288,7 @@ impl DirectConv {
         (0..out_rows).into_par_iter().for_each(|y| {
             #[cfg(target_arch = "x86_64")]
             if fma {
-                // SAFETY: the CPU has AVX2 and FMA (checked above), and each task writes its own row.
+                // SAFETY: the CPU has AVX2 and FMA (the caller's check), and each task writes its own row.
                 unsafe { task.run_fma(y) };
                 return;
             }
@@ -522,6 +527,18 @@ mod tests {
             let direct = DirectConv::from_burn(&conv).forward(&[&planes(&x)], None, false);
             let [_, _, h, w] = conv.forward(x).dims();
             assert_eq!((direct.rows, direct.cols), (h, w), "kernel {kernel}, stride {stride}");
+            assert_close(&direct.to_channel_major(), &reference);
+        }
+    }
+
+    #[test]
+    fn the_portable_kernel_equals_burns_too() {
+        // The AVX2 kernel is the one this machine picks; the other CPUs' path runs here on demand.
+        for (kernel, stride) in [(3, 1), (3, 2), (1, 1)] {
+            let conv = burn_conv(6, 5, kernel, stride);
+            let x = random([1, 6, 5, 19]);
+            let reference = floats(conv.forward(x.clone()).into_data());
+            let direct = DirectConv::from_burn(&conv).forward_with(&[&planes(&x)], None, false, false);
             assert_close(&direct.to_channel_major(), &reference);
         }
     }
