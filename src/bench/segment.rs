@@ -11,13 +11,13 @@ use lidarflow::error::Result;
 use lidarflow::eval::pseudo_label_quality;
 use lidarflow::frame::{ClassTable, Frame};
 use lidarflow::geometry::GeometryConfig;
-use lidarflow::learn::cpu_device;
 use lidarflow::learn::dataset::{load, DataSpec, FrontEnd, TrainingFrame};
 use lidarflow::learn::detection::{votes_of_points, PixelRays};
 use lidarflow::learn::model::{ModelCard, SegmentModel};
 use lidarflow::learn::range_image::RangeView;
 use lidarflow::learn::range_net::{LevelTimes, PackedRangeNet, RangeNetConfig};
 use lidarflow::learn::train::{cluster_distributions, TrainConfig, Trainer};
+use lidarflow::learn::{cpu_device, inference_model};
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::weak_labels::LabelCount;
 
@@ -74,14 +74,10 @@ pub fn run(b: &SegmentBench) -> Result<String> {
     );
     let mut levels = String::new();
     for backend in ["direct", "flex", "ndarray"] {
-        let device = cpu_device(if backend == "direct" { "flex" } else { backend })?;
-        let mut model = match &b.model {
-            Some(dir) => SegmentModel::load(dir, &device, &classes)?,
-            None => fresh_model(&classes, &device),
-        };
-        if backend == "direct" {
-            model = model.with_direct_inference();
-        }
+        let model = inference_model(backend, |device| match &b.model {
+            Some(dir) => SegmentModel::load(dir, device, &classes),
+            None => Ok(fresh_model(&classes, device)),
+        })?;
         let mut times = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
         for run in 0..=b.runs {
             let t0 = Instant::now();
@@ -178,7 +174,7 @@ fn by_level(
     let layout = median(passes.iter().map(|t| t.layout).collect());
     out += &format!(
         "heads (logits{}) {heads:.1} ms, layout in and out {layout:.1} ms\n",
-        if packed.has_detection() { " and detection" } else { "" }
+        if model.card.net.detection { " and detection" } else { "" }
     );
     out
 }

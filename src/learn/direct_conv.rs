@@ -219,11 +219,6 @@ impl DirectConv {
         Self::new(&weight, bias.as_deref(), [outputs, inputs, kh], conv.stride[0])
     }
 
-    /// Output channels.
-    pub fn outputs(&self) -> usize {
-        self.outputs
-    }
-
     /// Convolve the channels of `inputs`, taken in order as one stack (a
     /// concatenation without the copy), add the bias and `residual` (shaped
     /// as the output), then apply the ReLU if `relu`.
@@ -489,7 +484,7 @@ pub fn ray_frame_normal(input: &Planes, x: usize, n: usize) -> Planes {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use burn::tensor::{Device, Distribution, Tensor, TensorData};
 
@@ -506,7 +501,8 @@ mod tests {
         Planes::from_channel_major(&floats(t.clone().into_data()), c, h, w)
     }
 
-    fn assert_close(direct: &[f32], reference: &[f32]) {
+    /// Within 1e-4 of burn's `reference`, element by element.
+    pub(crate) fn assert_close(direct: &[f32], reference: &[f32]) {
         assert_eq!(direct.len(), reference.len());
         let worst = direct
             .iter()
@@ -516,31 +512,31 @@ mod tests {
         assert!(worst < 1e-4, "largest difference from burn: {worst}");
     }
 
+    /// Each kernel and stride on the AVX2 kernel if `fma`, else the portable
+    /// one, against burn's `Conv2d` on a `[1, inputs, rows, cols]` input.
+    fn each_kernel_equals_burns(inputs: usize, outputs: usize, [rows, cols]: [usize; 2], fma: bool) {
+        for (kernel, stride) in [(3, 1), (3, 2), (1, 1)] {
+            let conv = burn_conv(inputs, outputs, kernel, stride);
+            let x = random([1, inputs, rows, cols]);
+            let reference = conv.forward(x.clone());
+            let direct = DirectConv::from_burn(&conv).forward_with(&[&planes(&x)], None, false, fma);
+            let [_, _, h, w] = reference.dims();
+            assert_eq!((direct.rows, direct.cols), (h, w), "kernel {kernel}, stride {stride}");
+            assert_close(&direct.to_channel_major(), &floats(reference.into_data()));
+        }
+    }
+
     #[test]
     fn every_kernel_and_stride_equals_burns_conv2d_on_sizes_that_are_no_multiple_of_the_block() {
         // 7 × 21: the rows odd for the stride, the columns past one block of 16 pixels;
         // 6 outputs leave the second block of 4 channels half empty.
-        for (kernel, stride) in [(3, 1), (3, 2), (1, 1)] {
-            let conv = burn_conv(5, 6, kernel, stride);
-            let x = random([1, 5, 7, 21]);
-            let reference = floats(conv.forward(x.clone()).into_data());
-            let direct = DirectConv::from_burn(&conv).forward(&[&planes(&x)], None, false);
-            let [_, _, h, w] = conv.forward(x).dims();
-            assert_eq!((direct.rows, direct.cols), (h, w), "kernel {kernel}, stride {stride}");
-            assert_close(&direct.to_channel_major(), &reference);
-        }
+        each_kernel_equals_burns(5, 6, [7, 21], fma_available());
     }
 
     #[test]
     fn the_portable_kernel_equals_burns_too() {
         // The AVX2 kernel is the one this machine picks; the other CPUs' path runs here on demand.
-        for (kernel, stride) in [(3, 1), (3, 2), (1, 1)] {
-            let conv = burn_conv(6, 5, kernel, stride);
-            let x = random([1, 6, 5, 19]);
-            let reference = floats(conv.forward(x.clone()).into_data());
-            let direct = DirectConv::from_burn(&conv).forward_with(&[&planes(&x)], None, false, false);
-            assert_close(&direct.to_channel_major(), &reference);
-        }
+        each_kernel_equals_burns(6, 5, [5, 19], false);
     }
 
     #[test]

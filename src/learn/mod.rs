@@ -29,6 +29,18 @@ pub use model::{Prediction, SegmentModel};
 
 use burn::tensor::Device;
 
+/// A model for inference on `backend`: `direct` (its weights read through burn
+/// on Flex once, then run by [`direct_conv`]) or a burn CPU backend by name
+/// ([`cpu_device`]). `load` gets the device the weights go to.
+pub fn inference_model(
+    backend: &str,
+    load: impl FnOnce(&Device) -> crate::Result<SegmentModel>,
+) -> crate::Result<SegmentModel> {
+    let direct = backend == "direct";
+    let model = load(&cpu_device(if direct { "flex" } else { backend })?)?;
+    Ok(if direct { model.with_direct_inference() } else { model })
+}
+
 /// A CPU backend by name: `flex` (the default, measured faster: `lidarflow bench segment`) or `ndarray`.
 pub fn cpu_device(name: &str) -> crate::Result<Device> {
     match name {

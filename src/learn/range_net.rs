@@ -346,11 +346,6 @@ impl RangeNet {
 }
 
 impl PackedRangeNet {
-    /// Whether the network has the detection head.
-    pub fn has_detection(&self) -> bool {
-        self.detection.is_some()
-    }
-
     /// Forward one image's `features` (`[INPUT_CHANNELS, rows, cols]`, rows and
     /// columns divisible by 2^(levels − 1)).
     pub fn forward(&self, features: &[f32], rows: usize, cols: usize) -> PackedOutput {
@@ -440,13 +435,7 @@ mod tests {
         ];
         for (direct, burn) in pairs {
             let burn: Vec<f32> = burn.into_data().try_into_vec::<f32>().expect("f32");
-            assert_eq!(direct.len(), burn.len());
-            let worst = direct
-                .iter()
-                .zip(&burn)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0f32, f32::max);
-            assert!(worst < 1e-4, "largest difference from burn: {worst}");
+            crate::learn::direct_conv::tests::assert_close(&direct, &burn);
         }
     }
 

@@ -5,7 +5,7 @@ use super::{OpSpec, ParamDefault, ParamKind, ParamSpec};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::learn::range_image::Vote;
-use crate::learn::{cpu_device, SegmentModel};
+use crate::learn::{inference_model, SegmentModel};
 use crate::runtime::{NodeBody, Operator, Role};
 
 pub(super) const SPEC: OpSpec = OpSpec {
@@ -29,13 +29,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
                 dir.display()
             )));
         }
-        let backend = p.str("backend");
-        // The direct path reads the weights through burn once, then runs without it.
-        let device = cpu_device(if backend == "direct" { "flex" } else { backend })?;
-        let mut model = SegmentModel::load(&dir, &device, &ctx.classes)?;
-        if backend == "direct" {
-            model = model.with_direct_inference();
-        }
+        let mut model = inference_model(p.str("backend"), |device| SegmentModel::load(&dir, device, &ctx.classes))?;
         let v = model.card.vote;
         let window = p.optional_int("vote_window").map_or(v.window, |w| w as usize);
         if window % 2 == 0 {
