@@ -5,9 +5,9 @@
 //! strength), the mean |cos| of the normal angle across them and the mean
 //! distance of a neighbour from the point's tangent plane (the step between
 //! the two surfaces). One pass over the k-NN graph in point order finds the
-//! edges that cross between clusters; then, cluster by cluster in parallel, a
-//! per-thread stamp array collects each cluster's neighbours without hashing
-//! or sorting the edges.
+//! edges that cross between clusters, each filed under its lower cluster;
+//! then, cluster by cluster in parallel, a per-thread stamp array sums each
+//! cluster's adjacencies to higher ones without hashing or sorting the edges.
 
 use rayon::prelude::*;
 
@@ -33,7 +33,7 @@ pub struct ClusterEdge {
 pub struct ClusterGraph {
     /// Number of clusters (ids `1..=clusters`).
     pub clusters: usize,
-    /// Every adjacency once, in a deterministic order.
+    /// Every adjacency once, in order of (a, b).
     pub edges: Vec<ClusterEdge>,
     /// k-NN edges leaving each cluster for another, `cross[id - 1]`.
     pub cross: Vec<u32>,
@@ -107,10 +107,10 @@ fn starts_by_key(keys: usize, of: impl Iterator<Item = usize>) -> Vec<u32> {
     start
 }
 
-/// Directed counts from one cluster to a neighbour.
+/// The running sums of one adjacency while it is being aggregated.
 #[derive(Debug, Clone, Copy)]
-struct Directed {
-    to: u32,
+struct Tally {
+    b: u32,
     edges: u32,
     cos_sum: f32,
     offset_sum: f32,
@@ -122,20 +122,28 @@ const CHUNK: usize = 512;
 /// Points per parallel task of the pass that finds crossing edges.
 const BLOCK: usize = 8192;
 
-/// One k-NN edge from a point of cluster `from` to a point of another cluster.
+/// One k-NN edge joining clusters `a < b`, either direction.
 #[derive(Debug, Clone, Copy)]
 struct Crossing {
-    from: u32,
-    to: u32,
+    a: u32,
+    b: u32,
     cos: f32,
     offset: f32,
 }
 
+/// One block's crossing edges, bucketed by the chunk of their lower cluster
+/// (in point order within a bucket), and the edges leaving each cluster as
+/// runs `(cluster, count)`: a scan keeps a cluster's points together, so
+/// runs are few.
+struct BlockCrossings {
+    buckets: Vec<Vec<Crossing>>,
+    leaving: Vec<(u32, u32)>,
+}
+
 /// The k-NN edges that leave their cluster, found in one pass over the points
 /// in their own order (the cloud's scan order keeps a point's neighbours near
-/// it in memory; visiting the points cluster by cluster jumped about). Block by
-/// block of points, each block's bucketed by the chunk of clusters they leave:
-/// `[block][chunk]`, in point order within a bucket.
+/// it in memory; visiting the points cluster by cluster jumped about), block
+/// by block of points.
 fn crossings(
     knn: &KnnGraph,
     k: usize,
@@ -143,50 +151,60 @@ fn crossings(
     chunks: usize,
     normals: &[[f32; 3]],
     points: &PointCloud,
-) -> Vec<Vec<Vec<Crossing>>> {
+) -> Vec<BlockCrossings> {
     (0..cluster.len().div_ceil(BLOCK))
         .into_par_iter()
         .map(|b| {
             let mut buckets = vec![Vec::new(); chunks];
+            let mut leaving: Vec<(u32, u32)> = Vec::new();
             for i in b * BLOCK..((b + 1) * BLOCK).min(cluster.len()) {
                 let from = cluster[i];
                 let (ni, pi) = (normals[i], points.position(i));
+                let mut left = 0;
                 for &j in &knn.indices[i * knn.k..i * knn.k + k] {
                     let j = j as usize;
                     let to = cluster[j];
                     if to == from {
                         continue;
                     }
+                    left += 1;
                     let nj = normals[j];
                     let pj = points.position(j);
                     let cos = (ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2]).abs();
                     let offset = (ni[0] * (pj[0] - pi[0]) + ni[1] * (pj[1] - pi[1]) + ni[2] * (pj[2] - pi[2])).abs();
-                    buckets[(from as usize - 1) / CHUNK].push(Crossing { from, to, cos, offset });
+                    let (a, b) = (from.min(to), from.max(to));
+                    buckets[(a as usize - 1) / CHUNK].push(Crossing { a, b, cos, offset });
+                }
+                match leaving.last_mut() {
+                    Some((c, n)) if *c == from => *n += left,
+                    _ if left > 0 => leaving.push((from, left)),
+                    _ => {}
                 }
             }
-            buckets
+            BlockCrossings { buckets, leaving }
         })
         .collect()
 }
 
-/// The crossings of chunk `chunk` (clusters `lo..hi`, from 0) grouped by cluster
-/// with a counting sort, in point order within a cluster, so the sums over them
-/// do not depend on the thread count: cluster `lo + c`'s are `list[start[c]..start[c + 1]]`.
-fn group_by_cluster(blocks: &[Vec<Vec<Crossing>>], chunk: usize, lo: usize, hi: usize) -> (Vec<u32>, Vec<Crossing>) {
-    let bucket = || blocks.iter().flat_map(|b| &b[chunk]);
-    let start = starts_by_key(hi - lo, bucket().map(|x| x.from as usize - 1 - lo));
+/// The crossings of chunk `chunk` (clusters `lo..hi`, from 0) grouped by their
+/// lower cluster with a counting sort, in point order within a cluster, so the
+/// sums over them do not depend on the thread count: cluster `lo + c`'s are
+/// `list[start[c]..start[c + 1]]`.
+fn group_by_cluster(blocks: &[BlockCrossings], chunk: usize, lo: usize, hi: usize) -> (Vec<u32>, Vec<Crossing>) {
+    let bucket = || blocks.iter().flat_map(|b| &b.buckets[chunk]);
+    let start = starts_by_key(hi - lo, bucket().map(|x| x.a as usize - 1 - lo));
     let mut fill = start.clone();
     let mut list = vec![
         Crossing {
-            from: 0,
-            to: 0,
+            a: 0,
+            b: 0,
             cos: 0.0,
             offset: 0.0
         };
         start[hi - lo] as usize
     ];
     for &x in bucket() {
-        let slot = &mut fill[x.from as usize - 1 - lo];
+        let slot = &mut fill[x.a as usize - 1 - lo];
         list[*slot as usize] = x;
         *slot += 1;
     }
@@ -206,97 +224,56 @@ pub fn cluster_graph(
     let k = k.clamp(1, knn.k.max(1)).min(knn.k);
     let chunk_count = clusters.div_ceil(CHUNK);
     let blocks = crossings(knn, k, cluster, chunk_count, normals, points);
-    // Directed neighbour lists per cluster, each sorted by neighbour id, in CSR
-    // form: chunks of clusters in parallel, each with its own stamp array.
-    let chunks: Vec<(Vec<u32>, Vec<Directed>)> = (0..chunk_count)
+    // Each chunk of lower clusters in parallel, with its own stamp array:
+    // every adjacency once, in order of (a, b).
+    let chunks: Vec<Vec<ClusterEdge>> = (0..chunk_count)
         .into_par_iter()
         .map_init(
             || vec![u32::MAX; clusters],
             |slot, chunk| {
                 let (lo, hi) = (chunk * CHUNK, ((chunk + 1) * CHUNK).min(clusters));
                 let (start, list) = group_by_cluster(&blocks, chunk, lo, hi);
-                let mut counts = Vec::with_capacity(hi - lo);
-                let mut flat: Vec<Directed> = Vec::new();
+                let mut edges = Vec::new();
+                let mut tallies: Vec<Tally> = Vec::new();
                 for c in 0..hi - lo {
-                    let first = flat.len();
+                    tallies.clear();
                     for x in &list[start[c] as usize..start[c + 1] as usize] {
-                        let s = &mut slot[x.to as usize - 1];
+                        let s = &mut slot[x.b as usize - 1];
                         if *s == u32::MAX {
-                            *s = flat.len() as u32;
-                            flat.push(Directed {
-                                to: x.to,
+                            *s = tallies.len() as u32;
+                            tallies.push(Tally {
+                                b: x.b,
                                 edges: 0,
                                 cos_sum: 0.0,
                                 offset_sum: 0.0,
                             });
                         }
-                        let d = &mut flat[*s as usize];
-                        d.edges += 1;
-                        d.cos_sum += x.cos;
-                        d.offset_sum += x.offset;
+                        let t = &mut tallies[*s as usize];
+                        t.edges += 1;
+                        t.cos_sum += x.cos;
+                        t.offset_sum += x.offset;
                     }
-                    let list = &mut flat[first..];
-                    for d in list.iter() {
-                        slot[d.to as usize - 1] = u32::MAX;
+                    for t in &tallies {
+                        slot[t.b as usize - 1] = u32::MAX;
                     }
-                    list.sort_unstable_by_key(|d| d.to);
-                    counts.push((flat.len() - first) as u32);
+                    tallies.sort_unstable_by_key(|t| t.b);
+                    edges.extend(tallies.iter().map(|t| ClusterEdge {
+                        a: (lo + c) as u32 + 1,
+                        b: t.b,
+                        edges: t.edges,
+                        mean_cos: t.cos_sum / t.edges as f32,
+                        mean_offset: t.offset_sum / t.edges as f32,
+                    }));
                 }
-                (counts, flat)
+                edges
             },
         )
         .collect();
-    // Each cluster's list, found in its chunk without copying the chunks together.
-    let chunk_starts: Vec<Vec<u32>> = chunks
-        .iter()
-        .map(|(counts, _)| {
-            let mut starts = Vec::with_capacity(counts.len() + 1);
-            starts.push(0u32);
-            for n in counts {
-                starts.push(starts.last().unwrap() + n);
-            }
-            starts
-        })
-        .collect();
-    let list_of = |c: usize| {
-        let (chunk, i) = (c / CHUNK, c % CHUNK);
-        let starts = &chunk_starts[chunk];
-        &chunks[chunk].1[starts[i] as usize..starts[i + 1] as usize]
-    };
-    let cross: Vec<u32> = (0..clusters)
-        .into_par_iter()
-        .map(|c| list_of(c).iter().map(|d| d.edges).sum())
-        .collect();
-    // Undirected: (a, b) from a's list plus b's count back; pairs seen from b's side only are kept too.
-    let back = |from: u32, to: u32| -> Option<Directed> {
-        let list = list_of(from as usize - 1);
-        list.binary_search_by_key(&to, |d| d.to).ok().map(|i| list[i])
-    };
-    // In the order of the lower cluster of each first sighting: deterministic, no sort needed.
-    let edges: Vec<ClusterEdge> = (0..clusters)
-        .into_par_iter()
-        .flat_map_iter(|c| {
-            let id = c as u32 + 1;
-            list_of(c).iter().filter_map(move |d| {
-                let other = back(d.to, id);
-                if d.to < id && other.is_some() {
-                    return None; // counted from the lower id
-                }
-                let (e, cs, os) = match other {
-                    Some(o) => (d.edges + o.edges, d.cos_sum + o.cos_sum, d.offset_sum + o.offset_sum),
-                    None => (d.edges, d.cos_sum, d.offset_sum),
-                };
-                Some(ClusterEdge {
-                    a: id.min(d.to),
-                    b: id.max(d.to),
-                    edges: e,
-                    mean_cos: cs / e as f32,
-                    mean_offset: os / e as f32,
-                })
-            })
-        })
-        .collect();
-    ClusterGraph::from_edges(clusters, edges, cross)
+    let mut cross = vec![0u32; clusters];
+    for &(c, n) in blocks.iter().flat_map(|b| &b.leaving) {
+        cross[c as usize - 1] += n;
+    }
+    ClusterGraph::from_edges(clusters, chunks.concat(), cross)
 }
 
 #[cfg(test)]
@@ -370,9 +347,7 @@ mod tests {
         assert!(tally.len() > clusters, "the test graph should have many adjacencies");
         assert_eq!(graph.cross, cross);
         assert_eq!(graph.edges.len(), tally.len());
-        let mut found: Vec<&ClusterEdge> = graph.edges.iter().collect();
-        found.sort_by_key(|e| (e.a, e.b));
-        for (e, (&(a, b), &(edges, cos, offset))) in found.into_iter().zip(&tally) {
+        for (e, (&(a, b), &(edges, cos, offset))) in graph.edges.iter().zip(&tally) {
             assert_eq!((e.a, e.b, e.edges), (a, b, edges));
             assert!((e.mean_cos as f64 - cos / edges as f64).abs() < 1e-4, "{a}-{b} cos");
             assert!(
