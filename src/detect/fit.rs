@@ -44,30 +44,65 @@ const PARTIAL: f32 = 0.75;
 /// Points used for the yaw search at most (every n-th beyond).
 const SEARCH_POINTS: usize = 400;
 
-/// The `lo`-th and `hi`-th smallest of `values` (reorders them).
-fn trimmed_bounds(values: &mut [f64]) -> (f64, f64) {
+/// Trims up to this many values off each end in one pass over them; more by selection.
+const ONE_PASS_CUT: usize = 16;
+
+/// The bounds of `values` once [`TRIM`] of them (from [`TRIM_FROM`] values
+/// on) are cut off each end: the `cut`-th smallest and largest, from 0.
+fn trimmed_bounds(values: &[f64]) -> (f64, f64) {
     let n = values.len();
     let cut = if n >= TRIM_FROM { (n as f64 * TRIM) as usize } else { 0 };
-    let (lo_i, hi_i) = (cut, n - 1 - cut);
-    let lo = *values.select_nth_unstable_by(lo_i, f64::total_cmp).1;
-    let hi = *values.select_nth_unstable_by(hi_i, f64::total_cmp).1;
+    if cut < ONE_PASS_CUT {
+        // Keep the cut + 1 smallest and largest so far, in order: few values
+        // beat the last kept, and nothing is copied or reordered.
+        let m = cut + 1;
+        let (mut lo, mut hi) = ([f64::INFINITY; ONE_PASS_CUT], [f64::NEG_INFINITY; ONE_PASS_CUT]);
+        for &x in values {
+            if x < lo[m - 1] {
+                let mut at = m - 1;
+                while at > 0 && lo[at - 1] > x {
+                    lo[at] = lo[at - 1];
+                    at -= 1;
+                }
+                lo[at] = x;
+            }
+            if x > hi[m - 1] {
+                let mut at = m - 1;
+                while at > 0 && hi[at - 1] < x {
+                    hi[at] = hi[at - 1];
+                    at -= 1;
+                }
+                hi[at] = x;
+            }
+        }
+        return (lo[m - 1], hi[m - 1]);
+    }
+    let mut v = values.to_vec();
+    let (_, &mut lo, upper) = v.select_nth_unstable_by(cut, f64::total_cmp);
+    // The cut-th largest is among the values above the cut-th smallest.
+    let hi = *upper.select_nth_unstable_by(n - 1 - cut - (cut + 1), f64::total_cmp).1;
     (lo, hi)
 }
 
-/// The points in the frame of a rectangle turned by `yaw`.
-fn turned(points: &[Point2<f64>], yaw: f64) -> (Vec<f64>, Vec<f64>) {
+/// The points in the frame of a rectangle turned by `yaw`, into `u`, `v`.
+fn turn_into(points: &[Point2<f64>], yaw: f64, u: &mut Vec<f64>, v: &mut Vec<f64>) {
     let to_box = Rotation2::new(-yaw);
-    points.iter().map(|p| to_box * p).map(|q| (q.x, q.y)).unzip()
+    u.clear();
+    v.clear();
+    for q in points.iter().map(|p| to_box * p) {
+        u.push(q.x);
+        v.push(q.y);
+    }
 }
 
 /// How closely the points hug the edges of their trimmed rectangle at `yaw`
-/// (larger is better).
-fn closeness(points: &[Point2<f64>], yaw: f64) -> f64 {
-    let (u, v) = turned(points, yaw);
-    let (u0, u1) = trimmed_bounds(&mut u.clone());
-    let (v0, v1) = trimmed_bounds(&mut v.clone());
+/// (larger is better); `u` and `v` are scratch.
+fn closeness(points: &[Point2<f64>], yaw: f64, u: &mut Vec<f64>, v: &mut Vec<f64>) -> f64 {
+    turn_into(points, yaw, u, v);
+    let (u0, u1) = trimmed_bounds(u);
+    let (v0, v1) = trimmed_bounds(v);
     u.iter()
-        .zip(&v)
+        .zip(v.iter())
         .map(|(a, b)| {
             let du = (*a - u0).abs().min((u1 - *a).abs());
             let dv = (*b - v0).abs().min((v1 - *b).abs());
@@ -79,9 +114,10 @@ fn closeness(points: &[Point2<f64>], yaw: f64) -> f64 {
 /// The yaw in [0, π/2) whose rectangle the points hug best: 3° steps, then
 /// 0.25° around the best.
 fn search_yaw(points: &[Point2<f64>]) -> f64 {
-    let best_of = |candidates: &mut dyn Iterator<Item = f64>| {
+    let (mut u, mut v) = (Vec::with_capacity(points.len()), Vec::with_capacity(points.len()));
+    let mut best_of = |candidates: &mut dyn Iterator<Item = f64>| {
         candidates
-            .map(|yaw| (closeness(points, yaw), yaw))
+            .map(|yaw| (closeness(points, yaw, &mut u, &mut v), yaw))
             .max_by(|a, b| a.0.total_cmp(&b.0))
             .map_or(0.0, |(_, yaw)| yaw)
     };
@@ -105,11 +141,12 @@ pub fn fit_box(points: &[[f32; 3]], mode: FitMode, typical: Option<[f32; 3]>, gr
         FitMode::Oriented => search_yaw(&sample),
         FitMode::AxisAligned => 0.0,
     };
-    let (mut u, mut v) = turned(&footprint, yaw);
-    let (u0, u1) = trimmed_bounds(&mut u);
-    let (v0, v1) = trimmed_bounds(&mut v);
-    let mut z: Vec<f64> = points.iter().map(|p| p[2] as f64).collect();
-    let (z0, z1) = trimmed_bounds(&mut z);
+    let (mut u, mut v) = (Vec::new(), Vec::new());
+    turn_into(&footprint, yaw, &mut u, &mut v);
+    let (u0, u1) = trimmed_bounds(&u);
+    let (v0, v1) = trimmed_bounds(&v);
+    let z: Vec<f64> = points.iter().map(|p| p[2] as f64).collect();
+    let (z0, z1) = trimmed_bounds(&z);
     // Down to the ground when it lies below the lowest points (not above: a sign
     // on a pole, an object on a ledge).
     let z0 = ground.map_or(z0, |g| z0.min(g as f64));
@@ -158,4 +195,31 @@ pub fn fit_box(points: &[[f32; 3]], mode: FitMode, typical: Option<[f32; 3]>, gr
         score: 1.0,
         instance: 0,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// Both ways of trimming (one pass for small cuts, selection for large)
+    /// give the sorted values' `cut`-th from each end, ties and all.
+    #[test]
+    fn trimmed_bounds_are_the_sorted_values_cut_from_each_end() {
+        let mut rng = Rng::new(5, 0);
+        for n in [3, 49, 50, 51, 120, 400, 799, 800, 801, 5000] {
+            // Coarse values so that ties occur.
+            let values: Vec<f64> = (0..n)
+                .map(|_| (rng.range(-10.0, 10.0) * 4.0).round() as f64 / 4.0)
+                .collect();
+            let mut sorted = values.clone();
+            sorted.sort_by(f64::total_cmp);
+            let cut = if n >= TRIM_FROM { (n as f64 * TRIM) as usize } else { 0 };
+            assert_eq!(
+                trimmed_bounds(&values),
+                (sorted[cut], sorted[n - 1 - cut]),
+                "{n} values, cut {cut}"
+            );
+        }
+    }
 }

@@ -2,8 +2,9 @@
 //! (road, parking, sidewalk, other-ground, terrain) averaged per bird's-eye
 //! cell, read around the object. Boxes reach down to it.
 
-use std::collections::HashMap;
+use rustc_hash::FxHashMap;
 
+use super::cells::cell_index;
 use crate::frame::ClassTable;
 
 /// Cell side, metres.
@@ -13,28 +14,99 @@ const REACH: i32 = 3;
 /// The classes that are ground.
 const GROUND_CLASSES: [&str; 5] = ["road", "parking", "sidewalk", "other-ground", "terrain"];
 
+/// Cells a dense grid may hold (8 bytes each); ground spread wider than this
+/// (a cloud over a kilometre across) is kept sparse.
+const MAX_DENSE_CELLS: usize = 1 << 20;
+
 /// Mean height of the ground points per bird's-eye cell.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct GroundGrid {
-    cells: HashMap<(i32, i32), (f32, u32)>,
+    cells: Cells,
+}
+
+/// The (sum of heights, points) of each cell: a dense array over the ground's
+/// extent (a sweep's ground is a few hundred metres across), else a map.
+#[derive(Debug, Clone)]
+enum Cells {
+    Dense {
+        /// The lowest cell.
+        origin: (i32, i32),
+        /// Cells along x and y.
+        size: (i32, i32),
+        sums: Vec<(f32, u32)>,
+    },
+    Sparse(FxHashMap<(i32, i32), (f32, u32)>),
+}
+
+impl Cells {
+    fn get(&self, (cx, cy): (i32, i32)) -> Option<(f32, u32)> {
+        match self {
+            Cells::Dense { origin, size, sums } => {
+                let (i, j) = (cx.checked_sub(origin.0)?, cy.checked_sub(origin.1)?);
+                if i < 0 || j < 0 || i >= size.0 || j >= size.1 {
+                    return None;
+                }
+                let c = sums[i as usize * size.1 as usize + j as usize];
+                (c.1 > 0).then_some(c)
+            }
+            Cells::Sparse(map) => map.get(&(cx, cy)).copied(),
+        }
+    }
 }
 
 fn cell_of(x: f32, y: f32) -> (i32, i32) {
-    ((x / CELL).floor() as i32, (y / CELL).floor() as i32)
+    (cell_index(x, CELL), cell_index(y, CELL))
 }
 
 impl GroundGrid {
     /// The grid of the points whose class (`semantic`) is a ground class.
     pub fn new(x: &[f32], y: &[f32], z: &[f32], semantic: &[u16], classes: &ClassTable) -> Self {
+        Self::with_dense_limit(x, y, z, semantic, classes, MAX_DENSE_CELLS)
+    }
+
+    fn with_dense_limit(
+        x: &[f32],
+        y: &[f32],
+        z: &[f32],
+        semantic: &[u16],
+        classes: &ClassTable,
+        max_dense: usize,
+    ) -> Self {
         let ground: Vec<u16> = GROUND_CLASSES.iter().filter_map(|name| classes.id(name)).collect();
-        let mut cells: HashMap<(i32, i32), (f32, u32)> = HashMap::new();
-        for i in 0..x.len() {
-            if ground.contains(&semantic[i]) {
-                let c = cells.entry(cell_of(x[i], y[i])).or_default();
-                c.0 += z[i];
+        let is_ground: Vec<bool> = (0..=ground.iter().copied().max().unwrap_or(0))
+            .map(|c| ground.contains(&c))
+            .collect();
+        let ground_points = || {
+            (0..x.len())
+                .filter(|&i| is_ground.get(semantic[i] as usize).copied().unwrap_or(false))
+                .map(|i| (cell_of(x[i], y[i]), z[i]))
+        };
+        let (lo, hi) = ground_points().fold(((i32::MAX, i32::MAX), (i32::MIN, i32::MIN)), |(lo, hi), (c, _)| {
+            ((lo.0.min(c.0), lo.1.min(c.1)), (hi.0.max(c.0), hi.1.max(c.1)))
+        });
+        let span = |a: i32, b: i32| (b as i64 - a as i64 + 1).max(0) as usize;
+        let (w, h) = (span(lo.0, hi.0), span(lo.1, hi.1));
+        let cells = if w.saturating_mul(h) <= max_dense {
+            let mut sums = vec![(0f32, 0u32); w * h];
+            for ((cx, cy), z) in ground_points() {
+                let c = &mut sums[(cx - lo.0) as usize * h + (cy - lo.1) as usize];
+                c.0 += z;
                 c.1 += 1;
             }
-        }
+            Cells::Dense {
+                origin: lo,
+                size: (w as i32, h as i32),
+                sums,
+            }
+        } else {
+            let mut map: FxHashMap<(i32, i32), (f32, u32)> = FxHashMap::default();
+            for (c, z) in ground_points() {
+                let c = map.entry(c).or_default();
+                c.0 += z;
+                c.1 += 1;
+            }
+            Cells::Sparse(map)
+        };
         Self { cells }
     }
 
@@ -47,7 +119,7 @@ impl GroundGrid {
             let (mut sum, mut n) = (0.0, 0u32);
             for dx in -reach..=reach {
                 for dy in -reach..=reach {
-                    if let Some((s, k)) = self.cells.get(&(cx + dx, cy + dy)) {
+                    if let Some((s, k)) = self.cells.get((cx + dx, cy + dy)) {
                         sum += s;
                         n += k;
                     }
@@ -58,5 +130,43 @@ impl GroundGrid {
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Road points at known heights, a car's points that are not ground, and
+    /// one road point 3 km off (which makes the grid sparse when it counts):
+    /// both layouts give the hand-computed means, nearest ring first.
+    #[test]
+    fn the_ground_height_is_the_mean_of_the_nearest_ring_holding_ground_in_both_layouts() {
+        let classes = ClassTable::default();
+        let (road, car) = (classes.id("road").unwrap(), classes.id("car").unwrap());
+        // (x, y, z, class): two road points in cell (0, 0), one in (2, 0), a car point in (1, 0).
+        let points = [
+            (0.2, 0.3, -1.0, road),
+            (0.7, 0.6, -2.0, road),
+            (2.5, 0.5, -4.0, road),
+            (1.5, 0.5, 5.0, car),
+            (3000.5, 0.5, 9.0, road),
+        ];
+        let x: Vec<f32> = points.iter().map(|p| p.0).collect();
+        let y: Vec<f32> = points.iter().map(|p| p.1).collect();
+        let z: Vec<f32> = points.iter().map(|p| p.2).collect();
+        let semantic: Vec<u16> = points.iter().map(|p| p.3).collect();
+        for limit in [MAX_DENSE_CELLS, 1] {
+            let grid = GroundGrid::with_dense_limit(&x, &y, &z, &semantic, &classes, limit);
+            assert_eq!(matches!(grid.cells, Cells::Dense { .. }), limit == MAX_DENSE_CELLS);
+            // Around (1, 0): ring 1 holds (0, 0) and (2, 0); the car's cell is no ground.
+            assert_eq!(grid.height_near(1.5, 0.5), Some((-1.0 - 2.0 - 4.0) / 3.0));
+            // Around (-1, 0): ring 1 holds (0, 0) only.
+            assert_eq!(grid.height_near(-0.5, 0.5), Some(-1.5));
+            // Around (-3, 0): only ring 3 reaches (0, 0).
+            assert_eq!(grid.height_near(-2.5, 0.5), Some(-1.5));
+            assert_eq!(grid.height_near(-4.5, 0.5), None);
+            assert_eq!(grid.height_near(3001.0, 0.5), Some(9.0));
+        }
     }
 }

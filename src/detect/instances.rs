@@ -7,7 +7,9 @@
 //! car's roof is seen at a grazing angle, its scan lines far apart, and its
 //! footprint is striped with gaps that are not between objects.
 
-use std::collections::{HashMap, HashSet};
+use rustc_hash::FxHashMap;
+
+use super::cells::cell_index;
 
 /// Settings of [`instances_of`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,9 +60,9 @@ pub fn centre_of(members: &[u32], x: &[f32], y: &[f32]) -> (f32, f32) {
 fn split_by_gaps(points: &[u32], x: &[f32], y: &[f32], config: InstanceConfig) -> Vec<Vec<u32>> {
     let cell_of = |i: u32| {
         let i = i as usize;
-        ((x[i] / config.cell).floor() as i32, (y[i] / config.cell).floor() as i32)
+        (cell_index(x[i], config.cell), cell_index(y[i], config.cell))
     };
-    let mut cells: HashMap<(i32, i32), usize> = HashMap::new();
+    let mut cells: FxHashMap<(i32, i32), usize> = FxHashMap::default();
     for &p in points {
         cells.entry(cell_of(p)).or_insert(usize::MAX);
     }
@@ -173,26 +175,31 @@ pub fn instances_of(
     config: InstanceConfig,
 ) -> (Vec<u32>, Vec<Instance>) {
     // Only segments holding a thing point can be objects; most segments are ground and walls.
-    let candidates: HashSet<u32> = segment
-        .iter()
-        .zip(semantic)
-        .filter(|(&s, &c)| s != 0 && is_thing(c))
-        .map(|(&s, _)| s)
-        .collect();
-    let mut members: HashMap<u32, Vec<u32>> = HashMap::new();
-    for (i, s) in segment.iter().enumerate() {
-        if candidates.contains(s) {
-            members.entry(*s).or_default().push(i as u32);
+    // Segment ids are dense (1, 2, …), so each segment's points gather by index, not by hashing.
+    let top = segment.iter().copied().max().unwrap_or(0) as usize;
+    let mut candidate = vec![false; top + 1];
+    for (&s, &c) in segment.iter().zip(semantic) {
+        if s != 0 && is_thing(c) {
+            candidate[s as usize] = true;
         }
     }
-    let mut segments: Vec<(u32, Vec<u32>)> = members.into_iter().collect();
-    segments.sort_unstable_by_key(|(s, _)| *s);
+    let mut members: Vec<Vec<u32>> = vec![Vec::new(); top + 1];
+    for (i, &s) in segment.iter().enumerate() {
+        if candidate[s as usize] {
+            members[s as usize].push(i as u32);
+        }
+    }
     let mut instance = vec![0u32; x.len()];
     let mut instances = Vec::new();
-    for (_, points) in segments {
-        let mut votes: HashMap<u16, usize> = HashMap::new();
+    for points in members.into_iter().filter(|m| !m.is_empty()) {
+        // A segment holds a few classes: a short list beats a map.
+        let mut votes: Vec<(u16, usize)> = Vec::new();
         for &p in &points {
-            *votes.entry(semantic[p as usize]).or_default() += 1;
+            let c = semantic[p as usize];
+            match votes.iter_mut().find(|v| v.0 == c) {
+                Some(v) => v.1 += 1,
+                None => votes.push((c, 1)),
+            }
         }
         // Every thing class of the segment with points enough, most points first:
         // a car the merge joined to the road or a wall is still a car.

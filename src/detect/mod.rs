@@ -2,12 +2,13 @@
 //! split into objects, a box fitted to each, boxes compared by rotated
 //! intersection over union and thinned by non-maximum suppression.
 //!
-//! One concept per file: [`iou`] (rotated bird's-eye and 3D overlap),
+//! One concept per file: [`cells`] (bird's-eye grid cells), [`iou`] (rotated bird's-eye and 3D overlap),
 //! [`fit`] (a box from an object's points), [`ground`] (the ground's height
 //! under an object), [`nms`], [`instances`] (segments of thing classes
 //! into objects), [`votes`] (the detection head's per-point votes grouped
 //! into boxes).
 
+pub mod cells;
 pub mod fit;
 pub mod ground;
 pub mod instances;

@@ -5,6 +5,7 @@
 
 use std::collections::HashMap;
 
+use super::cells::cell_index;
 use crate::frame::{Box3, ObjectVote};
 
 /// A learned box and the points whose votes made it.
@@ -65,7 +66,7 @@ pub fn group_votes(
             .then(a.cmp(&b))
     });
     let radius = config.radius.max(1e-3);
-    let cell = |c: [f32; 3]| ((c[0] / radius).floor() as i32, (c[1] / radius).floor() as i32);
+    let cell = |c: [f32; 3]| (cell_index(c[0], radius), cell_index(c[1], radius));
     // Voters by the cell of their centre, in confidence order within a cell.
     let mut grid: HashMap<(i32, i32), Vec<usize>> = HashMap::new();
     for (rank, &i) in voters.iter().enumerate() {
