@@ -3,7 +3,7 @@
 //! class, grouped where their votes for the object's centre fall together,
 //! each group boxed by its votes' mean centre, size and yaw.
 
-use std::collections::HashMap;
+use rustc_hash::FxHashMap;
 
 use super::cells::cell_index;
 use crate::frame::{Box3, ObjectVote};
@@ -68,7 +68,7 @@ pub fn group_votes(
     let radius = config.radius.max(1e-3);
     let cell = |c: [f32; 3]| (cell_index(c[0], radius), cell_index(c[1], radius));
     // Voters by the cell of their centre, in confidence order within a cell.
-    let mut grid: HashMap<(i32, i32), Vec<usize>> = HashMap::new();
+    let mut grid: FxHashMap<(i32, i32), Vec<usize>> = FxHashMap::default();
     for (rank, &i) in voters.iter().enumerate() {
         grid.entry(cell(votes[i as usize].center)).or_default().push(rank);
     }
@@ -108,7 +108,7 @@ fn box_of_group(group: &[u32], votes: &[ObjectVote], semantic: &[u16]) -> Box3 {
     let n = group.len() as f32;
     let (mut center, mut log_size) = ([0f32; 3], [0f32; 3]);
     let (mut cos2, mut sin2, mut objectness) = (0f32, 0f32, 0f32);
-    let mut classes: HashMap<u16, usize> = HashMap::new();
+    let mut classes: FxHashMap<u16, usize> = FxHashMap::default();
     for &i in group {
         let i = i as usize;
         let v = &votes[i];
