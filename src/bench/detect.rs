@@ -3,17 +3,23 @@
 //! classes come from the truth, so the rows measure the stage itself (the
 //! network's share is `bench segment`): over the merge's segments, over the
 //! truth's own instances (the fitter alone), and the axis-aligned fit as the
-//! peer in the same run.
+//! peer in the same run. With `--model` (one trained with `--task detect`),
+//! also over the network's own classes and votes: fitted, learned and both
+//! boxes, so the rows with the head's cost from `bench segment` give all that
+//! detection adds beyond the segmentation network.
 
 use std::time::Instant;
 
 use super::median;
 use super::merge::{sim_frames, REPORT_SEEDS};
-use lidarflow::detect::{annotate, DetectConfig, FitMode};
-use lidarflow::error::Result;
+use std::path::Path;
+
+use lidarflow::detect::{annotate, BoxSource, DetectConfig, FitMode};
+use lidarflow::error::{Error, Result};
 use lidarflow::eval::boxes::BoxFrame;
 use lidarflow::eval::logs::{box_figures, box_table};
 use lidarflow::frame::{ClassTable, Frame};
+use lidarflow::learn::{inference_model, SegmentModel};
 use lidarflow::merge::MergeConfig;
 
 /// Segments the detect stage groups: the merge's, or the truth's instances.
@@ -47,8 +53,9 @@ fn row(frames: &[Frame], segments: Segments, mode: FitMode, classes: &ClassTable
     Ok((box_table(&box_figures(&boxed, classes)), median(times)))
 }
 
-/// Run the benchmark over `count` frames of the held-out seeds.
-pub fn run(count: usize) -> Result<String> {
+/// Run the benchmark over `count` frames of the held-out seeds, and over the
+/// network's output where `model` is given.
+pub fn run(count: usize, model: Option<&Path>) -> Result<String> {
     let classes = ClassTable::default();
     let mut frames = sim_frames(&REPORT_SEEDS, count, 20)?;
     let merge = MergeConfig::outdoor();
@@ -78,6 +85,57 @@ pub fn run(count: usize) -> Result<String> {
     ] {
         let (table, ms) = row(&frames, segments, mode, &classes)?;
         out += &format!("\n{name}: instances + boxes {ms:.2} ms per frame (median)\n{table}");
+    }
+    if let Some(dir) = model {
+        out += &network_rows(&mut frames, dir, &classes)?;
+    }
+    Ok(out)
+}
+
+/// Detect over the classes, scores and votes of the model in `dir`, with
+/// each source of boxes: the table and the median ms of each.
+fn network_rows(frames: &mut [Frame], dir: &Path, classes: &ClassTable) -> Result<String> {
+    let model = inference_model("direct", |device| SegmentModel::load(dir, device, classes))?;
+    if !model.card.net.detection {
+        return Err(Error::msg(format!(
+            "{}: this model has no detection head (train one with `lidarflow train --task detect`)",
+            dir.display()
+        )));
+    }
+    for f in frames.iter_mut() {
+        let a = &f.annotations;
+        let p = model.predict(&f.points, f.sensor_origin, a.normals.as_deref(), a.curvature.as_deref());
+        f.annotations.semantic = Some(p.semantic);
+        f.annotations.semantic_score = Some(p.score);
+        f.annotations.object_votes = p.votes;
+    }
+    let mut out = format!(
+        "\nthe network's classes and votes ({}; the head's own cost is `bench segment --model` with and without it):\n",
+        dir.display()
+    );
+    for (name, source) in [
+        ("fitted", BoxSource::Fitted),
+        ("learned", BoxSource::Learned),
+        ("both", BoxSource::Both),
+    ] {
+        let config = DetectConfig {
+            source,
+            ..DetectConfig::default()
+        };
+        let mut times = Vec::with_capacity(frames.len());
+        let mut boxed = Vec::with_capacity(frames.len());
+        for f in frames.iter() {
+            let mut f = f.clone();
+            let t0 = Instant::now();
+            annotate(&mut f, &config, classes)?;
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+            boxed.extend(BoxFrame::of(&f.annotations.boxes, &f));
+        }
+        out += &format!(
+            "\n{name} boxes: instances + boxes {:.2} ms per frame (median)\n{}",
+            median(times),
+            box_table(&box_figures(&boxed, classes))
+        );
     }
     Ok(out)
 }

@@ -258,6 +258,10 @@ enum BenchCommand {
         /// Simulated frames.
         #[arg(long, default_value_t = 20)]
         frames: usize,
+        /// A model with the detection head: also detect over its classes and
+        /// votes (fitted, learned and both boxes).
+        #[arg(long)]
+        model: Option<PathBuf>,
     },
     /// Segmentation network: inference ms per frame on the Flex and NdArray
     /// backends (image, network, labels to points) and training steps per second.
@@ -537,8 +541,8 @@ fn execute(command: Command) -> Result<ExitCode> {
                 print!("{}", bench::waymo::run(frames.max(1))?.report());
                 Ok(ExitCode::SUCCESS)
             }
-            BenchCommand::Detect { frames } => {
-                print!("{}", bench::detect::run(frames.max(1))?);
+            BenchCommand::Detect { frames, model } => {
+                print!("{}", bench::detect::run(frames.max(1), model.as_deref())?);
                 Ok(ExitCode::SUCCESS)
             }
             BenchCommand::Merge {
