@@ -254,6 +254,21 @@ fn box_fitting_recovers_centre_size_and_yaw_from_full_and_one_sided_views() {
         (fitted.center[2] - 0.8).abs() < 0.05 && (fitted.size[2] - 1.55).abs() < 0.1,
         "{fitted:?}"
     );
+    // Only the body below 0.5 m over the car's bottom (the cabin and roof in
+    // another segment), the ground at the bottom: the box keeps its bottom and
+    // takes the typical height; without typical sizes it stays the points' extent.
+    let bottom = car.center[2] - car.size[2] / 2.0;
+    let body: Vec<[f32; 3]> = sample_surface(&car, 0.1, true)
+        .into_iter()
+        .filter(|p| p[2] < bottom + 0.5)
+        .collect();
+    let fitted = fit_box(&body, FitMode::Oriented, typical, Some(bottom)).unwrap();
+    assert!(
+        (fitted.center[2] - car.center[2]).abs() < 0.05 && (fitted.size[2] - 1.55).abs() < 1e-4,
+        "{fitted:?}"
+    );
+    let fitted = fit_box(&body, FitMode::Oriented, None, Some(bottom)).unwrap();
+    assert!(fitted.size[2] < 0.55, "{fitted:?}");
     // Axis-aligned (indoor): yaw 0, the points' extent.
     let table = boxed([2.0, 1.0, 0.4], [1.2, 0.8, 0.8], 0.0);
     let fitted = fit_box(&sample_surface(&table, 0.05, false), FitMode::AxisAligned, None, None).unwrap();

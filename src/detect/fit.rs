@@ -4,7 +4,8 @@
 //! stretch it; z from the points' top down to the ground under the object
 //! when it is known (a LiDAR sees a car's roof, rarely the gap under it), else
 //! the points' extent. An object seen from one side gets its class's typical
-//! size, grown away from the sensor from the visible face.
+//! size, grown away from the sensor from the visible face, and one seen only
+//! low down its class's height, up from its bottom.
 
 use nalgebra::{Point2, Rotation2, Vector2};
 
@@ -150,6 +151,13 @@ pub fn fit_box(points: &[[f32; 3]], mode: FitMode, typical: Option<[f32; 3]>, gr
     // Down to the ground when it lies below the lowest points (not above: a sign
     // on a pole, an object on a ledge).
     let z0 = ground.map_or(z0, |g| z0.min(g as f64));
+    // Seen in part in height too: the merge often leaves a car's cabin and roof
+    // in a segment of their own, and the box of the body alone stood 0.5 m
+    // short of the truth (docs/results.md). Up from the bottom to the class's height.
+    let z1 = match typical {
+        Some([_, _, th]) if ((z1 - z0) as f32) < th * PARTIAL => z0 + th as f64,
+        _ => z1,
+    };
     let mut centre = Rotation2::new(yaw) * Vector2::new((u0 + u1) / 2.0, (v0 + v1) / 2.0);
     let (mut length, mut width) = ((u1 - u0) as f32, (v1 - v0) as f32);
     if mode == FitMode::Oriented {
