@@ -8,12 +8,11 @@
 //! boxes, so the rows with the head's cost from `bench segment` give all that
 //! detection adds beyond the segmentation network.
 
+use std::path::Path;
 use std::time::Instant;
 
 use super::median;
 use super::merge::{sim_frames, REPORT_SEEDS};
-use std::path::Path;
-
 use lidarflow::detect::{annotate, BoxSource, DetectConfig, FitMode};
 use lidarflow::error::{Error, Result};
 use lidarflow::eval::boxes::BoxFrame;
@@ -57,6 +56,10 @@ fn row(frames: &[Frame], segments: Segments, mode: FitMode, classes: &ClassTable
 /// network's output where `model` is given.
 pub fn run(count: usize, model: Option<&Path>) -> Result<String> {
     let classes = ClassTable::default();
+    // Loaded first, so a wrong directory fails before the frames are made.
+    let model = model
+        .map(|dir| head_model(dir, &classes).map(|m| (dir, m)))
+        .transpose()?;
     let mut frames = sim_frames(&REPORT_SEEDS, count, 20)?;
     let merge = MergeConfig::outdoor();
     for f in &mut frames {
@@ -86,15 +89,14 @@ pub fn run(count: usize, model: Option<&Path>) -> Result<String> {
         let (table, ms) = row(&frames, segments, mode, &classes)?;
         out += &format!("\n{name}: instances + boxes {ms:.2} ms per frame (median)\n{table}");
     }
-    if let Some(dir) = model {
-        out += &network_rows(&mut frames, dir, &classes)?;
+    if let Some((dir, model)) = &model {
+        out += &network_rows(&mut frames, dir, model, &classes)?;
     }
     Ok(out)
 }
 
-/// Detect over the classes, scores and votes of the model in `dir`, with
-/// each source of boxes: the table and the median ms of each.
-fn network_rows(frames: &mut [Frame], dir: &Path, classes: &ClassTable) -> Result<String> {
+/// The model in `dir` for inference, which must have the detection head.
+fn head_model(dir: &Path, classes: &ClassTable) -> Result<SegmentModel> {
     let model = inference_model("direct", |device| SegmentModel::load(dir, device, classes))?;
     if !model.card.net.detection {
         return Err(Error::msg(format!(
@@ -102,6 +104,12 @@ fn network_rows(frames: &mut [Frame], dir: &Path, classes: &ClassTable) -> Resul
             dir.display()
         )));
     }
+    Ok(model)
+}
+
+/// Detect over the classes, scores and votes of `model` (loaded from `dir`),
+/// with each source of boxes: the table and the median ms of each.
+fn network_rows(frames: &mut [Frame], dir: &Path, model: &SegmentModel, classes: &ClassTable) -> Result<String> {
     for f in frames.iter_mut() {
         let a = &f.annotations;
         let p = model.predict(&f.points, f.sensor_origin, a.normals.as_deref(), a.curvature.as_deref());

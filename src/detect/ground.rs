@@ -138,8 +138,9 @@ mod tests {
     use super::*;
 
     /// Road points at known heights, a car's points that are not ground, and
-    /// one road point 3 km off (which makes the grid sparse when it counts):
-    /// both layouts give the hand-computed means, nearest ring first.
+    /// one road point 3 km off (a dense grid of 3,001 cells; with a limit of
+    /// one cell the same points are kept sparse): both layouts give the
+    /// hand-computed means, nearest ring first.
     #[test]
     fn the_ground_height_is_the_mean_of_the_nearest_ring_holding_ground_in_both_layouts() {
         let classes = ClassTable::default();
