@@ -20,6 +20,8 @@ use lidarflow::eval::logs::{box_figures, box_table};
 use lidarflow::frame::{ClassTable, Frame};
 use lidarflow::learn::{inference_model, SegmentModel};
 use lidarflow::merge::MergeConfig;
+use lidarflow::ops::SegmentStage;
+use lidarflow::runtime::Operator;
 
 /// Segments the detect stage groups: the merge's, or the truth's instances.
 #[derive(Clone, Copy, PartialEq)]
@@ -34,18 +36,31 @@ fn row(frames: &[Frame], segments: Segments, mode: FitMode, classes: &ClassTable
         mode,
         ..DetectConfig::default()
     };
-    let mut times = Vec::with_capacity(frames.len());
-    let mut boxed = Vec::with_capacity(frames.len());
-    for f in frames {
-        let mut f = f.clone();
+    timed_detect(frames, &config, classes, |f| {
         let truth = f.truth.as_ref().expect("simulated frames have truth");
         f.annotations.semantic = truth.semantic.clone();
         f.annotations.semantic_score = None;
         if segments == Segments::TruthInstances {
             f.annotations.segment = truth.instance.clone();
         }
+    })
+}
+
+/// Detect with `config` over a copy of each frame, `prepare`d first (untimed):
+/// the box table and the median ms.
+fn timed_detect(
+    frames: &[Frame],
+    config: &DetectConfig,
+    classes: &ClassTable,
+    prepare: impl Fn(&mut Frame),
+) -> Result<(String, f64)> {
+    let mut times = Vec::with_capacity(frames.len());
+    let mut boxed = Vec::with_capacity(frames.len());
+    for f in frames {
+        let mut f = f.clone();
+        prepare(&mut f);
         let t0 = Instant::now();
-        annotate(&mut f, &config, classes)?;
+        annotate(&mut f, config, classes)?;
         times.push(t0.elapsed().as_secs_f64() * 1e3);
         boxed.extend(BoxFrame::of(&f.annotations.boxes, &f));
     }
@@ -110,12 +125,10 @@ fn head_model(dir: &Path, classes: &ClassTable) -> Result<SegmentModel> {
 /// Detect over the classes, scores and votes of `model` (loaded from `dir`),
 /// with each source of boxes: the table and the median ms of each.
 fn network_rows(frames: &mut [Frame], dir: &Path, model: &SegmentModel, classes: &ClassTable) -> Result<String> {
+    // The `segment` operator itself, as a pipeline runs it.
+    let mut segment = SegmentStage { model: model.clone() };
     for f in frames.iter_mut() {
-        let a = &f.annotations;
-        let p = model.predict(&f.points, f.sensor_origin, a.normals.as_deref(), a.curvature.as_deref());
-        f.annotations.semantic = Some(p.semantic);
-        f.annotations.semantic_score = Some(p.score);
-        f.annotations.object_votes = p.votes;
+        *f = segment.process(std::mem::take(f))?;
     }
     let mut out = format!(
         "\nthe network's classes and votes ({}; the head's own cost is `bench segment --model` with and without it):\n",
@@ -130,20 +143,8 @@ fn network_rows(frames: &mut [Frame], dir: &Path, model: &SegmentModel, classes:
             source,
             ..DetectConfig::default()
         };
-        let mut times = Vec::with_capacity(frames.len());
-        let mut boxed = Vec::with_capacity(frames.len());
-        for f in frames.iter() {
-            let mut f = f.clone();
-            let t0 = Instant::now();
-            annotate(&mut f, &config, classes)?;
-            times.push(t0.elapsed().as_secs_f64() * 1e3);
-            boxed.extend(BoxFrame::of(&f.annotations.boxes, &f));
-        }
-        out += &format!(
-            "\n{name} boxes: instances + boxes {:.2} ms per frame (median)\n{}",
-            median(times),
-            box_table(&box_figures(&boxed, classes))
-        );
+        let (table, ms) = timed_detect(frames, &config, classes, |_| {})?;
+        out += &format!("\n{name} boxes: instances + boxes {ms:.2} ms per frame (median)\n{table}");
     }
     Ok(out)
 }

@@ -54,35 +54,36 @@ fn trimmed_bounds(values: &[f64]) -> (f64, f64) {
     let n = values.len();
     let cut = if n >= TRIM_FROM { (n as f64 * TRIM) as usize } else { 0 };
     if cut < ONE_PASS_CUT {
-        // Keep the cut + 1 smallest and largest so far, in order: few values
-        // beat the last kept, and nothing is copied or reordered.
+        // Keep the cut + 1 smallest and (negated) largest so far, in order: few
+        // values beat the last kept, and nothing is copied or reordered.
         let m = cut + 1;
-        let (mut lo, mut hi) = ([f64::INFINITY; ONE_PASS_CUT], [f64::NEG_INFINITY; ONE_PASS_CUT]);
+        let (mut lo, mut hi) = ([f64::INFINITY; ONE_PASS_CUT], [f64::INFINITY; ONE_PASS_CUT]);
         for &x in values {
-            if x < lo[m - 1] {
-                let mut at = m - 1;
-                while at > 0 && lo[at - 1] > x {
-                    lo[at] = lo[at - 1];
-                    at -= 1;
-                }
-                lo[at] = x;
-            }
-            if x > hi[m - 1] {
-                let mut at = m - 1;
-                while at > 0 && hi[at - 1] < x {
-                    hi[at] = hi[at - 1];
-                    at -= 1;
-                }
-                hi[at] = x;
-            }
+            keep_smallest(&mut lo[..m], x);
+            keep_smallest(&mut hi[..m], -x);
         }
-        return (lo[m - 1], hi[m - 1]);
+        return (lo[m - 1], -hi[m - 1]);
     }
     let mut v = values.to_vec();
     let (_, &mut lo, upper) = v.select_nth_unstable_by(cut, f64::total_cmp);
     // The cut-th largest is among the values above the cut-th smallest.
     let hi = *upper.select_nth_unstable_by(n - 1 - cut - (cut + 1), f64::total_cmp).1;
     (lo, hi)
+}
+
+/// Insert `x` into `kept` (sorted, smallest first) when it beats the last,
+/// which falls off.
+#[inline(always)]
+fn keep_smallest(kept: &mut [f64], x: f64) {
+    let mut at = kept.len() - 1;
+    if x >= kept[at] {
+        return;
+    }
+    while at > 0 && kept[at - 1] > x {
+        kept[at] = kept[at - 1];
+        at -= 1;
+    }
+    kept[at] = x;
 }
 
 /// The points in the frame of a rectangle turned by `yaw`, into `u`, `v`.

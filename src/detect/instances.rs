@@ -105,13 +105,7 @@ fn split_by_gaps(points: &[u32], x: &[f32], y: &[f32], config: InstanceConfig) -
         }
     }
     // A stray piece joins the object whose centre is nearest its own.
-    let centre = |piece: &[u32]| {
-        let n = piece.len() as f32;
-        let (sx, sy) = piece
-            .iter()
-            .fold((0.0, 0.0), |(sx, sy), &p| (sx + x[p as usize], sy + y[p as usize]));
-        (sx / n, sy / n)
-    };
+    let centre = |piece: &[u32]| centre_of(piece, x, y);
     let centres: Vec<(f32, f32)> = large.iter().map(|piece| centre(piece)).collect();
     for piece in small {
         let (cx, cy) = centre(&piece);
