@@ -1,14 +1,15 @@
 //! The merge stage on hand-built scenes: exact cluster adjacencies against a
 //! brute-force count, exactly the pairs above threshold merged, conflicting
-//! weak labels kept apart, and the stage in a frame.
+//! weak labels kept apart, unclicked segments labelled where the cluster
+//! head is sure, and the stage in a frame.
 
 use std::collections::BTreeMap;
 
 use lidarflow::frame::{ClassTable, ClusterStats, Frame, KnnGraph, PointCloud};
 use lidarflow::geometry::brute_knn;
 use lidarflow::merge::{
-    cluster_graph, grow, ClusterEdge, ClusterExtras, ClusterGraph, Combine, MergeConfig, SimilarityConfig, Term,
-    Thresholds,
+    cluster_graph, grow, ClusterEdge, ClusterExtras, ClusterGraph, Combine, MergeConfig, Segmentation,
+    SimilarityConfig, Term, Thresholds,
 };
 
 /// Points on a grid of `step` over a rectangle spanned by `u` and `v` from `origin`, with `normal`.
@@ -242,6 +243,43 @@ fn clusters_with_conflicting_weak_labels_stay_apart() {
     let same = [stats(10, 0.5, 9), stats(10, 0.5, 9), stats(10, 0.5, 0)];
     let s = grow(&graph, &same, &extras, None, &colour_only(), PAPER);
     assert_eq!(s.of_cluster, vec![1, 1, 1]);
+}
+
+#[test]
+fn unclicked_segments_take_the_class_their_clusters_agree_on_when_sure_enough() {
+    // Segment 1 holds a click (class 9); segment 2 is clusters 2 (30 points)
+    // and 3 (10 points); segment 3 is cluster 4 alone. Two classes, ids 1 and 2.
+    let mut s = Segmentation {
+        of_cluster: vec![1, 2, 2, 3],
+        labels: vec![9, 0, 0],
+    };
+    let clusters = [
+        stats(5, 0.5, 9),
+        stats(30, 0.5, 0),
+        stats(10, 0.5, 0),
+        stats(20, 0.5, 0),
+    ];
+    let classes = vec![vec![0.0, 1.0], vec![0.75, 0.25], vec![0.5, 0.5], vec![0.625, 0.375]];
+    // Segment 2: (30 · 0.75 + 10 · 0.5) / 40 = 0.6875 for class 1; segment 3: 0.625 for class 1.
+    let mut sure = s.clone();
+    assert_eq!(sure.label_confident(&clusters, &classes, 0.6875), 1);
+    assert_eq!(
+        sure.labels,
+        vec![9, 1, 0],
+        "the click stays; 0.6875 passes, 0.625 does not"
+    );
+    assert_eq!(s.label_confident(&clusters, &classes, 0.6), 2);
+    assert_eq!(s.labels, vec![9, 1, 1]);
+    let mut strict = Segmentation {
+        of_cluster: vec![1, 2, 2, 3],
+        labels: vec![9, 0, 0],
+    };
+    assert_eq!(
+        strict.label_confident(&clusters, &classes, 0.69),
+        0,
+        "0.6875 is under 0.69"
+    );
+    assert_eq!(strict.labels, vec![9, 0, 0]);
 }
 
 #[test]

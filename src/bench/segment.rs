@@ -197,16 +197,18 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
         full: false,
     };
     let mut frames = load(&spec, &front, |_| {})?;
-    let weights = [0.0f32, 0.25, 0.5];
-    let mut sums = vec![(0f64, 0f64); weights.len()];
+    // (a, self-label probability): the merge alone, M_seg at two weights, and
+    // M_seg with the unclicked segments labelled where the cluster head is sure.
+    let settings = [(0.0f32, 0.0f32), (0.25, 0.0), (0.5, 0.0), (0.25, 0.9)];
+    let mut sums = vec![(0f64, 0f64); settings.len()];
     for frame in &mut frames {
         let truth = frame
             .truth
             .clone()
             .ok_or_else(|| lidarflow::Error::msg(format!("{}: no per-point truth", frame.origin)))?;
         let distributions = cluster_distributions(&model.net, &device, frame);
-        for (k, &a) in weights.iter().enumerate() {
-            frame.regrow(&front, &distributions, a);
+        for (k, &(a, self_label)) in settings.iter().enumerate() {
+            frame.regrow(&front, &distributions, a, self_label);
             let (coverage, precision) = pseudo_label_quality(&frame.pseudo_labels(), &truth);
             sums[k].0 += coverage;
             sums[k].1 += precision;
@@ -215,7 +217,7 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
     let n = frames.len().max(1) as f64;
     let mut out = format!(
         "\npseudo labels of the merge, {} frames of {} (weak labels of the logs), M_seg from {}\n\
-         | semantic weight a | coverage | precision |\n|---|---|---|\n",
+         | semantic weight a | unclicked segments labelled | coverage | precision |\n|---|---|---|---|\n",
         frames.len(),
         b.pseudo
             .iter()
@@ -224,13 +226,22 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
             .join(", "),
         dir.display()
     );
-    for (k, a) in weights.iter().enumerate() {
-        let label = if *a == 0.0 {
+    for (k, &(a, self_label)) in settings.iter().enumerate() {
+        let weight = if a == 0.0 {
             "0 (geometry only)".to_string()
         } else {
             format!("{a}")
         };
-        out += &format!("| {label} | {:.3} | {:.3} |\n", sums[k].0 / n, sums[k].1 / n);
+        let labelled = if self_label > 0.0 {
+            format!("where the cluster head gives ≥ {self_label}")
+        } else {
+            "no".to_string()
+        };
+        out += &format!(
+            "| {weight} | {labelled} | {:.3} | {:.3} |\n",
+            sums[k].0 / n,
+            sums[k].1 / n
+        );
     }
     Ok(out)
 }

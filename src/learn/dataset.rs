@@ -163,12 +163,19 @@ impl TrainingFrame {
             .collect()
     }
 
-    /// Grow the segments again, M_seg reading `classes` with weight `a`, and
-    /// box them again where `front` boxes them.
-    pub fn regrow(&mut self, front: &FrontEnd, classes: &[Vec<f32>], a: f32) {
+    /// Grow the segments again, M_seg reading `classes` with weight `a`; where
+    /// `self_label` > 0, segments without a click take the class `classes`
+    /// agree on with at least that probability
+    /// ([`Segmentation::label_confident`](crate::merge::Segmentation::label_confident)).
+    /// Box them again where `front` boxes them.
+    pub fn regrow(&mut self, front: &FrontEnd, classes: &[Vec<f32>], a: f32, self_label: f32) {
         let mut config = front.merge.clone();
         config.similarity.semantic_weight = a;
         self.segmentation = self.merge.grow(&config, Some(classes));
+        if self_label > 0.0 {
+            self.segmentation
+                .label_confident(&self.merge.stats, classes, self_label);
+        }
         self.fit_pseudo_boxes(front);
     }
 

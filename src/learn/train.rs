@@ -123,6 +123,10 @@ pub struct TrainConfig {
     pub refresh_every: usize,
     /// The merge's semantic weight `a` reaches this at the end of the run.
     pub semantic_weight: f32,
+    /// Self-labelling at each refresh: a segment holding no click takes the
+    /// class the cluster head gives its clusters where their size-weighted mean
+    /// probability reaches this (0: off, pseudo labels from clicks alone).
+    pub self_label: f32,
     /// The losses' weights.
     pub weights: LossTerms,
     /// The augmented copy.
@@ -154,6 +158,7 @@ impl Default for TrainConfig {
             seed: 1,
             refresh_every: 3,
             semantic_weight: 0.5,
+            self_label: 0.0,
             weights: LossTerms::all(1.0),
             augment: Augment::default(),
             full: false,
@@ -355,7 +360,7 @@ impl Trainer {
                 let a = self.config.semantic_weight * (epoch + 1) as f32 / epochs as f32;
                 for frame in frames.iter_mut() {
                     let distributions = self.cluster_distributions(frame);
-                    frame.regrow(front, &distributions, a);
+                    frame.regrow(front, &distributions, a, self.config.self_label);
                 }
                 observer.refreshed(epoch, a, pseudo_quality(frames));
             }
@@ -710,15 +715,22 @@ fn common_pixels(image: &RangeImage, copy: &RangeImage, source: &[u32]) -> (Vec<
     (here, there)
 }
 
-/// For the segments holding weak labels: a `[pixels, segments]` averaging
-/// matrix (column j is 1/n on the n pixels of segment j) and the segments'
-/// network classes. `None` when no segment holds a label.
+/// For the segments holding weak labels (clicks: L_Clus is supervised by true
+/// labels only, never by self-labelled segments): a `[pixels, segments]`
+/// averaging matrix (column j is 1/n on the n pixels of segment j) and the
+/// segments' network classes. `None` when no segment holds a label.
 fn labelled_segment_means(frame: &TrainingFrame) -> Option<(Vec<f32>, Vec<usize>)> {
     let labels = &frame.segmentation.labels;
+    let mut clicked = vec![false; labels.len()];
+    for w in &frame.weak {
+        if let Some(&c) = frame.cluster.get(w.point as usize) {
+            clicked[frame.segmentation.of_cluster[c as usize - 1] as usize - 1] = true;
+        }
+    }
     let mut column = vec![usize::MAX; labels.len()];
     let mut classes = Vec::new();
     for (s, &l) in labels.iter().enumerate() {
-        if l > 0 {
+        if l > 0 && clicked[s] {
             column[s] = classes.len();
             classes.push(l as usize - 1);
         }

@@ -38,6 +38,45 @@ impl Segmentation {
     pub fn segments(&self) -> usize {
         self.labels.len()
     }
+
+    /// Label each segment that holds no weak label with the class its
+    /// clusters' distributions agree on: the mean of `classes` (one
+    /// distribution per cluster, class `k` meaning id `k + 1`) weighted by the
+    /// clusters' sizes, where its largest probability reaches `min_probability`.
+    /// Clicked segments keep their click. Returns how many segments took a class.
+    pub fn label_confident(&mut self, stats: &[ClusterStats], classes: &[Vec<f32>], min_probability: f32) -> usize {
+        assert_eq!(stats.len(), self.of_cluster.len(), "one statistics entry per cluster");
+        assert_eq!(classes.len(), self.of_cluster.len(), "one distribution per cluster");
+        let width = classes.first().map_or(0, Vec::len);
+        let mut sums = vec![0f64; self.segments() * width];
+        let mut sizes = vec![0f64; self.segments()];
+        for ((&segment, cluster), distribution) in self.of_cluster.iter().zip(stats).zip(classes) {
+            let s = segment as usize - 1;
+            if self.labels[s] != 0 {
+                continue;
+            }
+            let size = f64::from(cluster.size);
+            sizes[s] += size;
+            for (sum, &p) in sums[s * width..(s + 1) * width].iter_mut().zip(distribution) {
+                *sum += size * f64::from(p);
+            }
+        }
+        let mut labelled = 0;
+        for (s, label) in self.labels.iter_mut().enumerate() {
+            if *label != 0 || sizes[s] == 0.0 {
+                continue;
+            }
+            let (best, sum) = sums[s * width..(s + 1) * width]
+                .iter()
+                .enumerate()
+                .fold((0, f64::NEG_INFINITY), |b, (k, &v)| if v > b.1 { (k, v) } else { b });
+            if sum / sizes[s] >= f64::from(min_probability) {
+                *label = best as u16 + 1;
+                labelled += 1;
+            }
+        }
+        labelled
+    }
 }
 
 /// Running sums of a segment's appearance.
