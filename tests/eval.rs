@@ -91,6 +91,13 @@ fn a_known_confusion_matrix_gives_a_known_miou() {
     assert!(close(m.iou(1).unwrap(), 0.8));
     assert!(close(m.iou(2).unwrap(), 5.0 / 12.0));
     assert_eq!(m.iou(3), Some(0.0));
+    // Recall 1 = 8 / 10, 2 = 5 / 10; precision 1 = 8 / 8, 2 = 5 / 7, 3 = 0 / 5.
+    assert!(close(m.recall(1).unwrap(), 0.8));
+    assert!(close(m.recall(2).unwrap(), 0.5));
+    assert_eq!(m.recall(3), None, "class 3 never occurs in the truth");
+    assert!(close(m.precision(1).unwrap(), 1.0));
+    assert!(close(m.precision(2).unwrap(), 5.0 / 7.0));
+    assert_eq!(m.precision(3), Some(0.0));
 }
 
 fn mask(frame: usize, class: u16, score: f32, points: std::ops::Range<u32>) -> InstanceMask {

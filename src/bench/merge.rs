@@ -1,6 +1,6 @@
 //! Merge quality and speed: clusters before and segments after, class and
-//! instance purity, pseudo-label coverage and precision before and after, ms
-//! per frame. On simulated frames of seeds the tuning never saw, on the real
+//! instance purity, pseudo-label coverage and precision before and after (and
+//! class by class for the outdoor profile), ms per frame. On simulated frames of seeds the tuning never saw, on the real
 //! off-road frames (tuning sequences apart from reported ones) and on the
 //! KITTI sweeps (no truth: segments and ms only).
 
@@ -11,7 +11,7 @@ use super::median;
 use lidarflow::cluster::ExpandConfig;
 use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne, without_no_returns};
 use lidarflow::error::{Error, Result};
-use lidarflow::eval::{pseudo_label_quality, purity};
+use lidarflow::eval::{pseudo_label_quality, purity, Confusion};
 use lidarflow::frame::{ClassTable, Frame, GroundTruth};
 use lidarflow::geometry::GeometryConfig;
 use lidarflow::merge::{cluster_graph, ClusterExtras, MergeConfig, Pair, Term, Thresholds};
@@ -42,7 +42,7 @@ pub struct MergeBench {
 }
 
 /// Figures of one configuration over a set of frames.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct Quality {
     /// Clusters per frame (mean).
     pub clusters: f64,
@@ -60,6 +60,11 @@ pub struct Quality {
     pub after: (f64, f64),
     /// Merge time per frame, ms (median).
     pub ms: f64,
+    /// The merge's pseudo labels against the truth (unlabelled truth ignored;
+    /// pseudo label 0 = none), over the frames with truth.
+    pub pseudo_confusion: Option<Confusion>,
+    /// Weak labels per class id.
+    pub clicks: Vec<u64>,
 }
 
 /// Frames with geometry and expansion done, ready for merging.
@@ -157,6 +162,8 @@ pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
     let mut times = Vec::new();
     let mut truth_points = 0usize;
     let (mut cp, mut ip, mut cb, mut pb, mut ca, mut pa) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut confusion = Confusion::new(classes.len());
+    let mut clicks = vec![0u64; classes.len()];
     for f in frames {
         let mut f = f.clone();
         let before = f.annotations.pseudo_labels.clone().unwrap_or_default();
@@ -180,9 +187,16 @@ pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
         let (c, p) = pseudo_label_quality(&before, semantic);
         cb += c * n as f64;
         pb += p * n as f64;
-        let (c, p) = pseudo_label_quality(a.pseudo_labels.as_ref().unwrap(), semantic);
+        let pseudo = a.pseudo_labels.as_ref().unwrap();
+        let (c, p) = pseudo_label_quality(pseudo, semantic);
         ca += c * n as f64;
         pa += p * n as f64;
+        confusion.add(semantic, pseudo, 0);
+        for w in &f.weak_labels {
+            if let Some(n) = clicks.get_mut(w.class as usize) {
+                *n += 1;
+            }
+        }
     }
     let t = truth_points.max(1) as f64;
     Ok(Quality {
@@ -191,6 +205,8 @@ pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
         before: (cb / t, pb / t),
         after: (ca / t, pa / t),
         ms: median(times),
+        pseudo_confusion: (truth_points > 0).then_some(confusion),
+        clicks,
         ..q
     })
 }
@@ -217,6 +233,34 @@ fn row(name: &str, labels: usize, q: &Quality) -> String {
         q.after.1,
         q.ms
     )
+}
+
+/// The pseudo labels of `q` class by class: share of the labelled truth,
+/// clicks, recall (the class's points labelled with it) and precision (of the
+/// points labelled with it, those whose truth is the class).
+fn by_class_table(q: &Quality, classes: &ClassTable) -> String {
+    let Some(m) = &q.pseudo_confusion else {
+        return "no truth to score the pseudo labels against\n".into();
+    };
+    let points: u64 = m.counts.iter().skip(1).flatten().sum();
+    let mut out = format!(
+        "{:<16} {:>8} {:>7} {:>8} {:>9}\n",
+        "class", "points", "clicks", "recall", "precision"
+    );
+    for id in 1..m.counts.len() {
+        let Some(recall) = m.recall(id) else { continue };
+        let name = classes
+            .get(id as u16)
+            .map_or_else(|| format!("id {id}"), |k| k.name.clone());
+        out += &format!(
+            "{name:<16} {:>7.2}% {:>7} {:>8.3} {:>9.3}\n",
+            100.0 * m.counts[id].iter().sum::<u64>() as f64 / points.max(1) as f64,
+            q.clicks[id],
+            recall,
+            m.precision(id).unwrap_or(0.0)
+        );
+    }
+    out
 }
 
 /// The two term sets every report compares.
@@ -360,11 +404,21 @@ pub fn run(b: &MergeBench) -> Result<String> {
         b.frames
     );
     out += &header();
+    let mut outdoor_by_class = Vec::new();
     for &labels in &b.labels {
         let frames = sim_frames(&REPORT_SEEDS, b.frames, labels)?;
         for (name, config) in profiles() {
-            out += &row(&format!("sim, {name}"), labels, &evaluate(&frames, &config)?);
+            let q = evaluate(&frames, &config)?;
+            out += &row(&format!("sim, {name}"), labels, &q);
+            if config == MergeConfig::outdoor() {
+                outdoor_by_class.push((labels, q));
+            }
         }
+    }
+    let classes = ClassTable::default();
+    for (labels, q) in &outdoor_by_class {
+        out += &format!("\npseudo labels by class, sim, outdoor (ours), {labels} labels per frame\n");
+        out += &by_class_table(q, &classes);
     }
     if let Some(root) = &b.offroad {
         let report: Vec<String> = offroad_sequences(root)?

@@ -89,6 +89,18 @@ impl Confusion {
         (denom > 0).then(|| tp as f64 / denom as f64)
     }
 
+    /// Recall of class `c`: TP / its points in the truth; `None` when it never occurs there.
+    pub fn recall(&self, c: usize) -> Option<f64> {
+        let total: u64 = self.counts[c].iter().sum();
+        (total > 0).then(|| self.counts[c][c] as f64 / total as f64)
+    }
+
+    /// Precision of class `c`: TP / the points predicted as it; `None` when none is.
+    pub fn precision(&self, c: usize) -> Option<f64> {
+        let predicted: u64 = self.counts.iter().map(|row| row[c]).sum();
+        (predicted > 0).then(|| self.counts[c][c] as f64 / predicted as f64)
+    }
+
     /// Mean IoU over the classes that occur, skipping `ignore`.
     pub fn miou(&self, ignore: usize) -> f64 {
         let ious: Vec<f64> = (0..self.counts.len())
