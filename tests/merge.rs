@@ -249,7 +249,7 @@ fn clusters_with_conflicting_weak_labels_stay_apart() {
 fn unclicked_segments_take_the_class_their_clusters_agree_on_when_sure_enough() {
     // Segment 1 holds a click (class 9); segment 2 is clusters 2 (30 points)
     // and 3 (10 points); segment 3 is cluster 4 alone. Two classes, ids 1 and 2.
-    let mut s = Segmentation {
+    let unlabelled = Segmentation {
         of_cluster: vec![1, 2, 2, 3],
         labels: vec![9, 0, 0],
     };
@@ -261,19 +261,17 @@ fn unclicked_segments_take_the_class_their_clusters_agree_on_when_sure_enough() 
     ];
     let classes = vec![vec![0.0, 1.0], vec![0.75, 0.25], vec![0.5, 0.5], vec![0.625, 0.375]];
     // Segment 2: (30 · 0.75 + 10 · 0.5) / 40 = 0.6875 for class 1; segment 3: 0.625 for class 1.
-    let mut sure = s.clone();
+    let mut sure = unlabelled.clone();
     assert_eq!(sure.label_confident(&clusters, &classes, 0.6875), 1);
     assert_eq!(
         sure.labels,
         vec![9, 1, 0],
         "the click stays; 0.6875 passes, 0.625 does not"
     );
-    assert_eq!(s.label_confident(&clusters, &classes, 0.6), 2);
-    assert_eq!(s.labels, vec![9, 1, 1]);
-    let mut strict = Segmentation {
-        of_cluster: vec![1, 2, 2, 3],
-        labels: vec![9, 0, 0],
-    };
+    let mut loose = unlabelled.clone();
+    assert_eq!(loose.label_confident(&clusters, &classes, 0.6), 2);
+    assert_eq!(loose.labels, vec![9, 1, 1]);
+    let mut strict = unlabelled;
     assert_eq!(
         strict.label_confident(&clusters, &classes, 0.69),
         0,

@@ -1,8 +1,9 @@
 //! Merge quality and speed: clusters before and segments after, class and
 //! instance purity, pseudo-label coverage and precision before and after (and
-//! class by class for the outdoor profile), ms per frame. On simulated frames of seeds the tuning never saw, on the real
-//! off-road frames (tuning sequences apart from reported ones) and on the
-//! KITTI sweeps (no truth: segments and ms only).
+//! class by class for the outdoor profile), ms per frame. On simulated frames
+//! of seeds the tuning never saw, on the real off-road frames (tuning
+//! sequences apart from reported ones) and on the KITTI sweeps (no truth:
+//! segments and ms only).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
