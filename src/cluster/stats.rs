@@ -70,3 +70,65 @@ pub fn cluster_stats(points: &PointCloud, normals: &[[f32; 3]], group: &[u32], l
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// Each group's figures equal a two-pass brute force over its own points
+    /// (the one-pass sums of squares must not lose the spread to rounding).
+    #[test]
+    fn statistics_match_a_brute_force_per_group() {
+        let (n, groups) = (100_017, 3);
+        let mut rng = Rng::new(5, 0);
+        let mut points = PointCloud::with_capacity(n);
+        let mut normals = Vec::with_capacity(n);
+        let mut group = Vec::with_capacity(n);
+        for i in 0..n {
+            let g = (i * 7 + i / 1000) % groups;
+            let centre = [10.0 * g as f32, -3.0 * g as f32, 0.5];
+            points.push(
+                centre[0] + rng.range(-2.0, 2.0),
+                centre[1] + rng.range(-0.5, 0.5),
+                centre[2] + rng.range(-0.1, 0.1),
+                g as f32 + rng.range(0.0, 1.0),
+            );
+            normals.push([0.0, 0.0, if rng.chance(0.5) { 1.0 } else { -1.0 }]);
+            group.push(g as u32 + 1);
+        }
+        let labels = [0u16, 9, 0];
+        let stats = cluster_stats(&points, &normals, &group, &labels);
+        assert_eq!(stats.len(), groups);
+        for (g, s) in stats.iter().enumerate() {
+            let members: Vec<usize> = (0..n).filter(|&i| group[i] as usize == g + 1).collect();
+            let m = members.len() as f64;
+            let mean = |f: &dyn Fn(usize) -> f64| members.iter().map(|&i| f(i)).sum::<f64>() / m;
+            let c = [
+                mean(&|i| points.x[i] as f64),
+                mean(&|i| points.y[i] as f64),
+                mean(&|i| points.z[i] as f64),
+            ];
+            assert_eq!(s.size as usize, members.len());
+            assert_eq!(s.label, labels[g]);
+            for a in 0..3 {
+                assert!((s.centroid[a] as f64 - c[a]).abs() < 1e-4, "group {g} centroid {a}");
+                let axis = |i: usize| points.position(i)[a];
+                let lo = members.iter().map(|&i| axis(i)).fold(f32::INFINITY, f32::min);
+                let hi = members.iter().map(|&i| axis(i)).fold(f32::NEG_INFINITY, f32::max);
+                assert_eq!((s.min[a], s.max[a]), (lo, hi), "group {g} bounds {a}");
+            }
+            let intensity = mean(&|i| points.intensity[i] as f64);
+            assert!((s.mean_intensity as f64 - intensity).abs() < 1e-5);
+            let nz = mean(&|i| normals[i][2] as f64);
+            assert!((s.mean_normal[2] as f64 - nz).abs() < 1e-5);
+            // The spread along x dominates: uniform on [-2, 2] has sd 2/√3.
+            let var_x = mean(&|i| (points.x[i] as f64 - c[0]).powi(2));
+            assert!(
+                (s.principal_sd[0] as f64 - var_x.sqrt()).abs() < 1e-3,
+                "group {g} spread"
+            );
+            assert!((s.principal_sd[0] - 2.0 / 3f32.sqrt()).abs() < 0.02);
+        }
+    }
+}
