@@ -111,8 +111,8 @@ mod tests {
             ];
             assert_eq!(s.size as usize, members.len());
             assert_eq!(s.label, labels[g]);
-            for a in 0..3 {
-                assert!((s.centroid[a] as f64 - c[a]).abs() < 1e-4, "group {g} centroid {a}");
+            for (a, &centre) in c.iter().enumerate() {
+                assert!((s.centroid[a] as f64 - centre).abs() < 1e-4, "group {g} centroid {a}");
                 let axis = |i: usize| points.position(i)[a];
                 let lo = members.iter().map(|&i| axis(i)).fold(f32::INFINITY, f32::min);
                 let hi = members.iter().map(|&i| axis(i)).fold(f32::NEG_INFINITY, f32::max);
