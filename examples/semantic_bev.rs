@@ -5,7 +5,8 @@
 //! `docs/img/semantic_kitti_NAME.png`, `boxes_kitti_NAME.png` (and
 //! `semantic_kitti_NAME_truth.png`; with a model trained with `--task detect`,
 //! also `boxes_learned_kitti_NAME.png`, the boxes grouped from its votes);
-//! prints the share of points per class and every box.
+//! prints the share of points per class and every box. The labels are the
+//! network's own, without the `segment` stage's vote over clusters.
 //!
 //! `cargo run --release --example semantic_bev -- models/sim-range-20 ../shared/data/kitti/000000.bin`
 

@@ -160,8 +160,8 @@ fn a_missing_model_is_named_before_anything_runs() {
     );
 }
 
-#[test]
-fn segment_without_geometry_says_what_to_put_before_it() {
+/// The error `replay.toml` stops with on a one-frame drive log, with `change` set too.
+fn replay_error(change: &str) -> String {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("drive.mcap");
     drive_log(&log, 8, 1, 20);
@@ -169,13 +169,27 @@ fn segment_without_geometry_says_what_to_put_before_it() {
         format!("source.path={}", log.display()),
         format!("sink.path={}", dir.path().join("o.mcap").display()),
         format!("rerun.save={}", dir.path().join("r.rrd").display()),
-        "segment.inputs=[\"source\"]".into(),
+        change.into(),
     ]);
-    let message = match report {
+    match report {
         Ok(r) => r.error.map(|e| e.to_string()).unwrap_or_default(),
         Err(e) => e.to_string(),
-    };
+    }
+}
+
+#[test]
+fn segment_without_geometry_says_what_to_put_before_it() {
+    let message = replay_error("segment.inputs=[\"source\"]");
     assert!(message.contains("geometry"), "{message}");
+}
+
+#[test]
+fn a_vote_over_clusters_without_expand_says_what_to_put_before_it() {
+    let message = replay_error("segment.inputs=[\"geometry\"]");
+    assert!(
+        message.contains("region_vote") && message.contains("expand"),
+        "{message}"
+    );
 }
 
 #[test]

@@ -9,6 +9,7 @@
 //! detection adds beyond the segmentation network.
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 use super::median;
@@ -126,7 +127,7 @@ fn head_model(dir: &Path, classes: &ClassTable) -> Result<SegmentModel> {
 /// with each source of boxes: the table and the median ms of each.
 fn network_rows(frames: &mut [Frame], dir: &Path, model: &SegmentModel, classes: &ClassTable) -> Result<String> {
     // The `segment` operator itself, as a pipeline runs it.
-    let mut segment = SegmentStage { model: model.clone() };
+    let mut segment = SegmentStage::new(model.clone(), Arc::new(classes.clone()));
     for f in frames.iter_mut() {
         *f = segment.process(std::mem::take(f))?;
     }

@@ -11,7 +11,8 @@
 //! functions; [`dataset`] runs the front end over drive logs into training
 //! frames; [`train`] is the trainer with the six
 //! losses and the pseudo-label refresh through the merge; [`model`] saves,
-//! loads and runs a trained model.
+//! loads and runs a trained model; [`region_vote`] votes its labels over the
+//! front end's clusters after inference.
 //!
 //! Network class `k` is class id `k + 1` of the class table (`unlabelled` is
 //! never predicted).
@@ -23,6 +24,7 @@ pub mod losses;
 pub mod model;
 pub mod range_image;
 pub mod range_net;
+pub mod region_vote;
 pub mod train;
 
 pub use model::{Prediction, SegmentModel};
