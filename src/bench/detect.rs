@@ -19,6 +19,7 @@ use lidarflow::error::{Error, Result};
 use lidarflow::eval::boxes::BoxFrame;
 use lidarflow::eval::logs::{box_figures, box_table};
 use lidarflow::frame::{ClassTable, Frame};
+use lidarflow::learn::region_vote::RegionVote;
 use lidarflow::learn::{inference_model, SegmentModel};
 use lidarflow::merge::MergeConfig;
 use lidarflow::ops::SegmentStage;
@@ -126,8 +127,11 @@ fn head_model(dir: &Path, classes: &ClassTable) -> Result<SegmentModel> {
 /// Detect over the classes, scores and votes of `model` (loaded from `dir`),
 /// with each source of boxes: the table and the median ms of each.
 fn network_rows(frames: &mut [Frame], dir: &Path, model: &SegmentModel, classes: &ClassTable) -> Result<String> {
-    // The `segment` operator itself, as a pipeline runs it.
-    let mut segment = SegmentStage::new(model.clone(), Arc::new(classes.clone()));
+    // The `segment` operator itself, as the shipped pipelines run it: voted over the clusters.
+    let mut segment = SegmentStage {
+        region_vote: RegionVote::Clusters,
+        ..SegmentStage::new(model.clone(), Arc::new(classes.clone()))
+    };
     for f in frames.iter_mut() {
         *f = segment.process(std::mem::take(f))?;
     }
