@@ -12,11 +12,8 @@
 //! points can share a cluster with the road or a wall beside it, and voting
 //! its points away loses the object.
 
-use serde::{Deserialize, Serialize};
-
 /// The regions the network's labels are voted over.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum RegionVote {
     /// Each point keeps its own label.
     #[default]
@@ -46,6 +43,16 @@ pub struct VoteRule {
     pub min_share: f32,
     /// A point whose own score reaches this keeps its label (above 1: none does).
     pub keep_score: f32,
+}
+
+impl Default for VoteRule {
+    /// The `segment` operator's defaults, chosen on simulated seeds 100-101.
+    fn default() -> Self {
+        Self {
+            min_share: 0.5,
+            keep_score: 0.9,
+        }
+    }
 }
 
 /// Give every point of each region (`region[i]`, ids from 1; 0 = in none, left

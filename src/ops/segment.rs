@@ -3,10 +3,10 @@
 //! expansion's clusters or the merge's segments ([`crate::learn::region_vote`]).
 //! Inference only, no autodiff.
 
-use super::{OpSpec, ParamDefault, ParamKind, ParamSpec};
-use crate::error::{Error, Result};
 use std::sync::Arc;
 
+use super::{OpSpec, ParamDefault, ParamKind, ParamSpec};
+use crate::error::{Error, Result};
 use crate::frame::{ClassTable, Frame};
 use crate::learn::range_image::Vote;
 use crate::learn::region_vote::{vote_over_regions, RegionVote, VoteRule};
@@ -85,10 +85,7 @@ impl SegmentStage {
             model,
             classes,
             region_vote: RegionVote::None,
-            region_vote_rule: VoteRule {
-                min_share: 0.5,
-                keep_score: 0.9,
-            },
+            region_vote_rule: VoteRule::default(),
         }
     }
 }
@@ -101,16 +98,23 @@ impl Operator for SegmentStage {
                 "segment reads normals and curvature, as the network was trained: put a `geometry` node before it",
             ));
         };
-        let mut prediction = self.model.predict(&frame.points, frame.sensor_origin, Some(normals), Some(curvature));
+        // The annotation voted over (checked before the network runs), with the choice's name, what it
+        // holds and the node that fills it.
         let regions = match self.region_vote {
             RegionVote::None => None,
-            RegionVote::Clusters => Some(a.cluster.as_ref().ok_or_else(|| {
-                Error::msg("segment.region_vote = \"clusters\" reads the expansion's clusters: put an `expand` node before it")
-            })?),
-            RegionVote::Segments => Some(a.segment.as_ref().ok_or_else(|| {
-                Error::msg("segment.region_vote = \"segments\" reads the merge's segments: put a `merge` node before it")
-            })?),
+            RegionVote::Clusters => Some((&a.cluster, "clusters", "the expansion's clusters", "an `expand`")),
+            RegionVote::Segments => Some((&a.segment, "segments", "the merge's segments", "a `merge`")),
         };
+        let regions = regions
+            .map(|(slot, choice, what, stage)| {
+                slot.as_ref().ok_or_else(|| {
+                    Error::msg(format!(
+                        "segment.region_vote = \"{choice}\" reads {what}: put {stage} node before it"
+                    ))
+                })
+            })
+            .transpose()?;
+        let mut prediction = self.model.predict(&frame.points, frame.sensor_origin, Some(normals), Some(curvature));
         if let Some(region) = regions {
             let classes = &self.classes;
             vote_over_regions(&mut prediction.semantic, &mut prediction.score, region, self.region_vote_rule, |c| {
