@@ -2,7 +2,9 @@
 //! velodyne `.bin`, or an off-road SemanticKITTI-layout frame (its `.label`
 //! gives the weak labels, 20 sampled points). Each segment its own colour;
 //! unlabelled-return padding (exactly 0, 0, 0) is dropped. Writes
-//! `docs/img/segments_NAME.png` and prints the clusters and segments.
+//! `docs/img/segments_NAME.png` and prints the clusters and segments. With
+//! `--noisy`, `expand` and `merge` use their noisy profiles (real sweeps) and
+//! the picture is `docs/img/segments_NAME_noisy.png`.
 //!
 //! `cargo run --release --example segments_bev -- ../shared/data/kitti/000000.bin`
 //! `cargo run --release --example segments_bev -- ../shared/data/offroad/sequences/05/velodyne/000010.bin ../shared/data/offroad/sequences/05/labels/000010.label`
@@ -19,9 +21,16 @@ use lidarflow::rng::{id_colour, Rng};
 use lidarflow::weak_labels::sample_weak_labels;
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let noisy = args.iter().any(|a| a == "--noisy");
+    args.retain(|a| a != "--noisy");
+    let (expand, merge) = if noisy {
+        (ExpandConfig::NOISY, MergeConfig::noisy())
+    } else {
+        (ExpandConfig::OUTDOOR, MergeConfig::outdoor())
+    };
     let Some(bin) = args.first() else {
-        eprintln!("usage: segments_bev SWEEP.bin [LABELS.label]");
+        eprintln!("usage: segments_bev SWEEP.bin [LABELS.label] [--noisy]");
         std::process::exit(2);
     };
     let classes = ClassTable::default();
@@ -35,8 +44,8 @@ fn main() {
         frame.weak_labels = sample_weak_labels(&semantic, 20, &mut Rng::new(0, 7));
     }
     lidarflow::geometry::annotate(&mut frame, Default::default());
-    lidarflow::cluster::annotate(&mut frame, ExpandConfig::OUTDOOR).unwrap();
-    lidarflow::merge::annotate(&mut frame, &MergeConfig::outdoor(), &classes).unwrap();
+    lidarflow::cluster::annotate(&mut frame, expand).unwrap();
+    lidarflow::merge::annotate(&mut frame, &merge, &classes).unwrap();
     let a = &frame.annotations;
     let segment = a.segment.as_ref().unwrap();
     println!(
@@ -57,6 +66,9 @@ fn main() {
         .map_or(String::new(), |p| format!("{}_", p.to_string_lossy()));
     std::fs::create_dir_all("docs/img").unwrap();
     let colour = |i: usize| id_colour(segment[i]);
-    let out = format!("docs/img/segments_{parent}{name}.png");
+    let out = format!(
+        "docs/img/segments_{parent}{name}{}.png",
+        if noisy { "_noisy" } else { "" }
+    );
     common::bird_eye_png(&frame.points, 50.0, colour, Path::new(&out));
 }

@@ -163,6 +163,11 @@ fn edge(a: u32, b: u32) -> ClusterEdge {
     }
 }
 
+/// `edge` with `edges` k-NN edges across the boundary.
+fn edge_of(a: u32, b: u32, edges: u32) -> ClusterEdge {
+    ClusterEdge { edges, ..edge(a, b) }
+}
+
 /// Colour alone: S = 2·(1 − |Δintensity| / max), the segment's mean against the neighbour.
 fn colour_only() -> SimilarityConfig {
     SimilarityConfig {
@@ -283,8 +288,7 @@ fn unclicked_segments_take_the_class_their_clusters_agree_on_when_sure_enough() 
 #[test]
 fn fragments_below_the_absorb_size_join_the_neighbour_they_touch_most() {
     // 3 (2 points) looks like neither 1 nor 2, and shares 7 edges with 2 and 3 with 1.
-    let e = |a, b, edges| ClusterEdge { edges, ..edge(a, b) };
-    let graph = ClusterGraph::from_edges(3, vec![e(1, 3, 3), e(2, 3, 7)], vec![3, 7, 10]);
+    let graph = ClusterGraph::from_edges(3, vec![edge_of(1, 3, 3), edge_of(2, 3, 7)], vec![3, 7, 10]);
     let clusters = [stats(40, 1.0, 0), stats(40, 0.5, 0), stats(2, 0.01, 0)];
     let extras = [ClusterExtras::default(); 3];
     let keep = grow(&graph, &clusters, &extras, None, &colour_only(), PAPER);
@@ -303,6 +307,62 @@ fn fragments_below_the_absorb_size_join_the_neighbour_they_touch_most() {
     assert_ne!(s.of_cluster[2], s.of_cluster[1]);
     assert_eq!(s.labels[s.of_cluster[1] as usize - 1], 9);
     assert_eq!(s.labels[s.of_cluster[2] as usize - 1], 11);
+}
+
+#[test]
+fn a_fragment_that_joined_another_still_too_small_goes_again() {
+    // 2 (1 point) touches 3 (2 points) most and 1 (40 points) once; 3 touches
+    // only 2. Smallest first, 2 joins 3; the pair (3 points) is still under 5,
+    // and 3 has no other neighbour, so the next pass takes 2's edge to 1.
+    let graph = ClusterGraph::from_edges(3, vec![edge_of(1, 2, 1), edge_of(2, 3, 5)], vec![1, 6, 5]);
+    let clusters = [stats(40, 1.0, 0), stats(1, 0.01, 0), stats(2, 0.02, 0)];
+    let extras = [ClusterExtras::default(); 3];
+    let s = grow(&graph, &clusters, &extras, None, &colour_only(), PAPER);
+    assert_eq!(s.of_cluster, vec![1, 2, 3], "too unlike to merge by similarity");
+    let s = grow(
+        &graph,
+        &clusters,
+        &extras,
+        None,
+        &colour_only(),
+        Thresholds { absorb: 5, ..PAPER },
+    );
+    assert_eq!(s.of_cluster, vec![1, 1, 1]);
+    // At 3 points the pair is big enough to stand alone after the first pass.
+    let s = grow(
+        &graph,
+        &clusters,
+        &extras,
+        None,
+        &colour_only(),
+        Thresholds { absorb: 3, ..PAPER },
+    );
+    assert_eq!(s.of_cluster, vec![1, 2, 2]);
+}
+
+#[test]
+fn the_noisy_profile_merges_by_absorption_alone() {
+    // 1 and 2 look alike (S = 2) and touch; 3 (4 points, alike too) touches 2 most.
+    let graph = ClusterGraph::from_edges(
+        3,
+        vec![edge_of(1, 2, 9), edge_of(1, 3, 1), edge_of(2, 3, 4)],
+        vec![10, 13, 5],
+    );
+    let clusters = [stats(40, 0.5, 0), stats(40, 0.5, 0), stats(4, 0.5, 0)];
+    let extras = [ClusterExtras::default(); 3];
+    let outdoor = MergeConfig::outdoor();
+    let s = grow(
+        &graph,
+        &clusters,
+        &extras,
+        None,
+        &outdoor.similarity,
+        outdoor.thresholds,
+    );
+    assert_eq!(s.of_cluster, vec![1, 1, 1], "alike clusters merge outdoors");
+    let noisy = MergeConfig::noisy();
+    let s = grow(&graph, &clusters, &extras, None, &noisy.similarity, noisy.thresholds);
+    assert_eq!(s.of_cluster, vec![1, 2, 2], "only the fragment under 20 points moves");
 }
 
 #[test]

@@ -14,6 +14,7 @@ use std::time::Instant;
 
 use super::median;
 use super::merge::{sim_frames, REPORT_SEEDS};
+use lidarflow::cluster::ExpandConfig;
 use lidarflow::detect::{annotate, BoxSource, DetectConfig, FitMode};
 use lidarflow::error::{Error, Result};
 use lidarflow::eval::boxes::BoxFrame;
@@ -77,7 +78,7 @@ pub fn run(count: usize, model: Option<&Path>) -> Result<String> {
     let model = model
         .map(|dir| head_model(dir, &classes).map(|m| (dir, m)))
         .transpose()?;
-    let mut frames = sim_frames(&REPORT_SEEDS, count, 20)?;
+    let mut frames = sim_frames(&REPORT_SEEDS, count, 20, ExpandConfig::OUTDOOR)?;
     let merge = MergeConfig::outdoor();
     for f in &mut frames {
         lidarflow::merge::annotate(f, &merge, &classes)?;

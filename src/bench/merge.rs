@@ -68,15 +68,18 @@ pub struct Quality {
     pub clicks: Vec<u64>,
 }
 
-/// Frames with geometry and expansion done, ready for merging.
-fn prepared(mut frame: Frame) -> Result<Frame> {
+/// A frame with geometry and `expand`'s expansion done, ready for merging.
+/// Each frame is made whole before the next, as a pipeline makes them: the
+/// merge's timings depend on it (frames expanded later from copies merged
+/// 1-2 ms slower per frame, paper terms included).
+fn prepared(mut frame: Frame, expand: ExpandConfig) -> Result<Frame> {
     lidarflow::geometry::annotate(&mut frame, GeometryConfig::default());
-    lidarflow::cluster::annotate(&mut frame, ExpandConfig::OUTDOOR)?;
+    lidarflow::cluster::annotate(&mut frame, expand)?;
     Ok(frame)
 }
 
-/// `count` simulated frames spread over `seeds`, every fifth frame of each drive.
-pub fn sim_frames(seeds: &[u64], count: usize, labels: usize) -> Result<Vec<Frame>> {
+/// `count` simulated frames spread over `seeds`, every fifth frame of each drive, expanded by `expand`.
+pub fn sim_frames(seeds: &[u64], count: usize, labels: usize, expand: ExpandConfig) -> Result<Vec<Frame>> {
     let classes = ClassTable::default();
     let per_seed = count.div_ceil(seeds.len());
     let mut out = Vec::new();
@@ -92,15 +95,15 @@ pub fn sim_frames(seeds: &[u64], count: usize, labels: usize) -> Result<Vec<Fram
         );
         for i in 0..per_seed {
             if out.len() < count {
-                out.push(prepared(sim.frame(i as u64 * 5))?);
+                out.push(prepared(sim.frame(i as u64 * 5), expand)?);
             }
         }
     }
     Ok(out)
 }
 
-/// A sweep without its no-return points (exactly 0, 0, 0), with truth when labels are given.
-fn real_frame(bin: &Path, label: Option<&Path>, weak: usize, seed: u64) -> Result<Frame> {
+/// A sweep without its no-return points (exactly 0, 0, 0), with truth when labels are given, expanded by `expand`.
+fn real_frame(bin: &Path, label: Option<&Path>, weak: usize, seed: u64, expand: ExpandConfig) -> Result<Frame> {
     let classes = ClassTable::default();
     let cloud = read_velodyne(bin)?;
     let truth = label
@@ -118,11 +121,11 @@ fn real_frame(bin: &Path, label: Option<&Path>, weak: usize, seed: u64) -> Resul
             ..Default::default()
         });
     }
-    prepared(frame)
+    prepared(frame, expand)
 }
 
-/// The off-road frames of `sequences` under `root`, `weak` labels each.
-pub fn offroad_frames(root: &Path, sequences: &[&str], weak: usize) -> Result<Vec<Frame>> {
+/// The off-road frames of `sequences` under `root`, `weak` labels each, expanded by `expand`.
+pub fn offroad_frames(root: &Path, sequences: &[&str], weak: usize, expand: ExpandConfig) -> Result<Vec<Frame>> {
     let mut out = Vec::new();
     for seq in sequences {
         let dir = root.join(seq).join("velodyne");
@@ -138,7 +141,7 @@ pub fn offroad_frames(root: &Path, sequences: &[&str], weak: usize) -> Result<Ve
                 .join("labels")
                 .join(bin.file_stem().unwrap())
                 .with_extension("label");
-            out.push(real_frame(bin, Some(&label), weak, k as u64)?);
+            out.push(real_frame(bin, Some(&label), weak, k as u64, expand)?);
         }
     }
     Ok(out)
@@ -156,7 +159,18 @@ pub fn offroad_sequences(root: &Path) -> Result<Vec<String>> {
     Ok(seqs)
 }
 
-/// Merge every frame with `config` and measure.
+/// How one report row makes segments: the expansion before the merge, and the merge.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Profile {
+    /// The row's name.
+    pub name: &'static str,
+    /// Region expansion.
+    pub expand: ExpandConfig,
+    /// The merge.
+    pub merge: MergeConfig,
+}
+
+/// Merge every frame (expansion done) with `config` and measure.
 pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
     let classes = ClassTable::default();
     let mut q = Quality::default();
@@ -264,11 +278,25 @@ fn by_class_table(q: &Quality, classes: &ClassTable) -> String {
     out
 }
 
-/// The two term sets every report compares.
-fn profiles() -> [(&'static str, MergeConfig); 2] {
+/// The profiles every report compares: the paper's terms and ours after the
+/// outdoor expansion, and the noisy profile for real sweeps.
+fn profiles() -> [Profile; 3] {
     [
-        ("paper terms", MergeConfig::paper()),
-        ("outdoor (ours)", MergeConfig::outdoor()),
+        Profile {
+            name: "paper terms",
+            expand: ExpandConfig::OUTDOOR,
+            merge: MergeConfig::paper(),
+        },
+        Profile {
+            name: "outdoor (ours)",
+            expand: ExpandConfig::OUTDOOR,
+            merge: MergeConfig::outdoor(),
+        },
+        Profile {
+            name: "noisy (ours, real)",
+            expand: ExpandConfig::NOISY,
+            merge: MergeConfig::noisy(),
+        },
     ]
 }
 
@@ -383,20 +411,56 @@ fn sweep(frames: &[Frame], labels: usize, name: &str, out: &mut String) -> Resul
     Ok(())
 }
 
+/// The noisy profile's sweep on the off-road tuning sequences: expansion
+/// angles, and the size under which fragments are absorbed, with no merging
+/// by similarity.
+fn noisy_sweep(root: &Path, out: &mut String) -> Result<()> {
+    for angle_deg in [1.0, 1.5, 2.2, 3.0, 10.0] {
+        let expand = ExpandConfig {
+            angle_deg,
+            ..ExpandConfig::NOISY
+        };
+        let frames = offroad_frames(root, &OFFROAD_TUNING, 20, expand)?;
+        for absorb in [10, 15, 20, 25, 30] {
+            let mut c = MergeConfig::noisy();
+            c.thresholds.absorb = absorb;
+            let q = evaluate(&frames, &c)?;
+            out.push_str(&row(&format!("offroad noisy {angle_deg}° a{absorb}"), 20, &q));
+        }
+    }
+    Ok(())
+}
+
+/// Every profile measured on frames from `make` with its expansion (made once
+/// for consecutive profiles that share one).
+fn profile_rows(mut make: impl FnMut(ExpandConfig) -> Result<Vec<Frame>>) -> Result<Vec<(Profile, Quality)>> {
+    let mut frames: Option<(ExpandConfig, Vec<Frame>)> = None;
+    let mut rows = Vec::new();
+    for profile in profiles() {
+        if frames.as_ref().is_none_or(|(expand, _)| *expand != profile.expand) {
+            frames = Some((profile.expand, make(profile.expand)?));
+        }
+        let q = evaluate(&frames.as_ref().expect("made above").1, &profile.merge)?;
+        rows.push((profile, q));
+    }
+    Ok(rows)
+}
+
 /// The report (or, with `tune`, the sweep on the tuning data).
 pub fn run(b: &MergeBench) -> Result<String> {
     let mut out = String::new();
     if b.tune {
         out += &format!("merge --tune: seeds {TUNING_SEEDS:?}, off-road sequences {OFFROAD_TUNING:?}\n");
-        let frames = sim_frames(&TUNING_SEEDS, b.frames, 20)?;
+        let frames = sim_frames(&TUNING_SEEDS, b.frames, 20, ExpandConfig::OUTDOOR)?;
         out += &term_separation(&frames, 8);
         out += &term_separation(&frames, 16);
         out += &header();
         sweep(&frames, 20, "sim", &mut out)?;
         if let Some(root) = &b.offroad {
-            let frames = offroad_frames(root, &OFFROAD_TUNING, 20)?;
+            let frames = offroad_frames(root, &OFFROAD_TUNING, 20, ExpandConfig::OUTDOOR)?;
             out += &term_separation(&frames, 8);
             sweep(&frames, 20, "offroad", &mut out)?;
+            noisy_sweep(root, &mut out)?;
         }
         return Ok(out);
     }
@@ -407,11 +471,10 @@ pub fn run(b: &MergeBench) -> Result<String> {
     out += &header();
     let mut outdoor_by_class = Vec::new();
     for &labels in &b.labels {
-        let frames = sim_frames(&REPORT_SEEDS, b.frames, labels)?;
-        for (name, config) in profiles() {
-            let q = evaluate(&frames, &config)?;
-            out += &row(&format!("sim, {name}"), labels, &q);
-            if config == MergeConfig::outdoor() {
+        let rows = profile_rows(|expand| sim_frames(&REPORT_SEEDS, b.frames, labels, expand))?;
+        for (profile, q) in rows {
+            out += &row(&format!("sim, {}", profile.name), labels, &q);
+            if profile.merge == MergeConfig::outdoor() {
                 outdoor_by_class.push((labels, q));
             }
         }
@@ -430,9 +493,8 @@ pub fn run(b: &MergeBench) -> Result<String> {
         out += &format!("\noff-road sequences {report:?} (tuned on {OFFROAD_TUNING:?}), every frame\n");
         out += &header();
         for &labels in &b.labels {
-            let frames = offroad_frames(root, &report, labels)?;
-            for (name, config) in profiles() {
-                out += &row(&format!("offroad, {name}"), labels, &evaluate(&frames, &config)?);
+            for (profile, q) in profile_rows(|expand| offroad_frames(root, &report, labels, expand))? {
+                out += &row(&format!("offroad, {}", profile.name), labels, &q);
             }
         }
     }
@@ -440,12 +502,11 @@ pub fn run(b: &MergeBench) -> Result<String> {
         out += "\nKITTI sweeps (no truth: segments and ms only)\n";
         out += &header();
         for path in &b.kitti {
-            let frames = vec![real_frame(path, None, 0, 0)?];
             let name = path
                 .file_name()
                 .map_or("kitti".into(), |n| n.to_string_lossy().into_owned());
-            for (pname, config) in profiles() {
-                out += &row(&format!("{name}, {pname}"), 0, &evaluate(&frames, &config)?);
+            for (profile, q) in profile_rows(|expand| Ok(vec![real_frame(path, None, 0, 0, expand)?]))? {
+                out += &row(&format!("{name}, {}", profile.name), 0, &q);
             }
         }
     }

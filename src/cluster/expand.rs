@@ -47,6 +47,18 @@ impl ExpandConfig {
         seed_fraction: 0.002,
         k: 8,
     };
+    /// Real sweeps whose normals are too noisy for the merge's terms, tuned on
+    /// the real off-road sensor's sequences 01-03 (`lidarflow bench merge
+    /// --tune`): γ = 1°, so that clusters stay within one class (wider angles
+    /// leak ground into vegetation, and wider normal neighbourhoods only
+    /// smooth across the boundary), and `merge`'s noisy profile gathers the
+    /// fragments this leaves.
+    pub const NOISY: ExpandConfig = ExpandConfig {
+        angle_deg: 1.0,
+        curvature: 0.10,
+        seed_fraction: 0.002,
+        k: 8,
+    };
 }
 
 /// The result of region expansion.

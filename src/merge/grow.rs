@@ -154,6 +154,60 @@ impl UnionFind {
     }
 }
 
+/// Fragments too small to stand alone (segments under `absorb` points) join
+/// the neighbour their clusters touch most (PCL's region growing drops such
+/// clusters; here they keep a segment). Smallest cluster first, in passes
+/// until none moves: a fragment that joined another one still too small goes
+/// again. Only clusters under `absorb` points can be in such a segment.
+fn absorb_fragments(graph: &ClusterGraph, stats: &[ClusterStats], sets: &mut UnionFind, absorb: u32) {
+    let mut points = vec![0u32; stats.len()];
+    for (c, s) in stats.iter().enumerate() {
+        points[sets.find(c as u32) as usize] += s.size;
+    }
+    // Smallest first, ties in id order: a counting sort, since sizes are under `absorb`.
+    let mut first_of_size = vec![0usize; absorb as usize + 1];
+    for s in stats.iter().filter(|s| s.size < absorb) {
+        first_of_size[s.size as usize + 1] += 1;
+    }
+    for size in 1..first_of_size.len() {
+        first_of_size[size] += first_of_size[size - 1];
+    }
+    let mut pending = vec![0u32; first_of_size[absorb as usize]];
+    for (c, s) in stats.iter().enumerate().filter(|(_, s)| s.size < absorb) {
+        pending[first_of_size[s.size as usize]] = c as u32;
+        first_of_size[s.size as usize] += 1;
+    }
+    let mut moved = true;
+    while moved {
+        moved = false;
+        let mut still_small = Vec::new();
+        for &c in &pending {
+            let root = sets.find(c) as usize;
+            if points[root] >= absorb {
+                continue;
+            }
+            let best = graph
+                .incident(c + 1)
+                .iter()
+                .map(|&e| &graph.edges[e as usize])
+                .map(|e| (if e.a == c + 1 { e.b } else { e.a } - 1, e.edges))
+                .filter(|&(o, _)| sets.find(o) as usize != root)
+                .max_by_key(|&(o, edges)| (edges, std::cmp::Reverse(o)));
+            if let Some((other, _)) = best {
+                let total = points[root] + points[sets.find(other) as usize];
+                if sets.union(c, other) {
+                    points[sets.find(c) as usize] = total;
+                    moved = true;
+                }
+            }
+            if points[sets.find(c) as usize] < absorb {
+                still_small.push(c);
+            }
+        }
+        pending = still_small;
+    }
+}
+
 /// Grow segments over `graph`; see the module docs. `classes[id - 1]` is a
 /// cluster's class distribution, when a network has given them.
 pub fn grow(
@@ -227,53 +281,29 @@ pub fn grow(
         }
         queue.clear();
     };
-    // The clicks grow together.
-    for (c, s) in stats.iter().enumerate() {
-        if s.label != 0 {
-            assigned[c] = true;
-            queue.push(c as u32);
-        }
-    }
-    run(&mut queue, &mut sets, &mut assigned);
-    // Then every other cluster, largest first.
-    let mut rest: Vec<u32> = (0..n as u32).filter(|&c| !assigned[c as usize]).collect();
-    rest.sort_by_key(|&c| std::cmp::Reverse(stats[c as usize].size));
-    for c in rest {
-        if !assigned[c as usize] {
-            assigned[c as usize] = true;
-            queue.push(c);
-            run(&mut queue, &mut sets, &mut assigned);
-        }
-    }
-    // Fragments too small to stand alone join the neighbour they touch most
-    // (PCL's region growing drops such clusters; here they keep a segment).
-    if thresholds.absorb > 0 {
-        let mut points = vec![0u32; n];
+    // S never exceeds 2: thresholds above that (no merging) skip the growing.
+    if thresholds.merge <= 2.0 {
+        // The clicks grow together.
         for (c, s) in stats.iter().enumerate() {
-            let root = sets.find(c as u32) as usize;
-            points[root] += s.size;
-        }
-        for c in 0..n {
-            let root = sets.find(c as u32) as usize;
-            if points[root] >= thresholds.absorb {
-                continue;
-            }
-            let best = graph
-                .incident(c as u32 + 1)
-                .iter()
-                .map(|&e| &graph.edges[e as usize])
-                .map(|e| (if e.a as usize == c + 1 { e.b } else { e.a } as usize - 1, e.edges))
-                .filter(|&(o, _)| sets.find(o as u32) as usize != root)
-                .max_by_key(|&(o, edges)| (edges, std::cmp::Reverse(o)));
-            if let Some((other, _)) = best {
-                let other_root = sets.find(other as u32) as usize;
-                let moved = points[root];
-                if sets.union(c as u32, other as u32) {
-                    let new_root = sets.find(c as u32) as usize;
-                    points[new_root] = moved + points[other_root];
-                }
+            if s.label != 0 {
+                assigned[c] = true;
+                queue.push(c as u32);
             }
         }
+        run(&mut queue, &mut sets, &mut assigned);
+        // Then every other cluster, largest first.
+        let mut rest: Vec<u32> = (0..n as u32).filter(|&c| !assigned[c as usize]).collect();
+        rest.sort_by_key(|&c| std::cmp::Reverse(stats[c as usize].size));
+        for c in rest {
+            if !assigned[c as usize] {
+                assigned[c as usize] = true;
+                queue.push(c);
+                run(&mut queue, &mut sets, &mut assigned);
+            }
+        }
+    }
+    if thresholds.absorb > 0 {
+        absorb_fragments(graph, stats, &mut sets, thresholds.absorb);
     }
     // Compact segment ids in order of the clusters' ids.
     let mut id_of_root = vec![0u32; n];

@@ -72,6 +72,25 @@ impl MergeConfig {
         }
     }
 
+    /// Real sweeps whose normals are noisy (with `expand`'s noisy profile),
+    /// tuned on the real off-road sensor's sequences 01-03 (`lidarflow bench
+    /// merge --tune`): no merging by similarity, since no term separates
+    /// classes there well enough to merge at purity 0.95 (the best, M_scale,
+    /// AUC 0.74; colour and step 0.50 and 0.47), and every segment under 20
+    /// points joins the neighbour it touches most. With γ = 1°
+    /// that gave class purity 0.952 at 50.5 points per segment on the tuning
+    /// sequences, the only setting of the sweep with both at the goal.
+    pub fn noisy() -> Self {
+        Self {
+            thresholds: Thresholds {
+                merge: f32::INFINITY,
+                seed: f32::INFINITY,
+                absorb: 20,
+            },
+            ..Self::outdoor()
+        }
+    }
+
     /// Outdoor LiDAR, tuned on simulated HDL-64E frames of seeds 100 and 101
     /// against their truth (`lidarflow bench merge --tune`; docs/results.md):
     /// M_color and the surface step, on the 8 nearest neighbours, thresholds

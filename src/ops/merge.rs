@@ -13,11 +13,11 @@ pub(super) const SPEC: OpSpec = OpSpec {
     role: Role::Operator,
     summary: "Merges the expansion's clusters into segments over the cluster graph (Algorithm 1 at cluster level, S = 2·[(1 − a)·mean(geometric terms) + a·M_seg]): segment ids and statistics, pseudo labels spread over each labelled segment, instance candidates for thing classes.",
     params: &[
-        ParamSpec { name: "profile", kind: ParamKind::Choice(&["outdoor", "indoor", "paper"]), default: ParamDefault::Value("\"outdoor\""), doc: "parameter set: paper = its three terms; indoor = the paper's; outdoor = tuned on simulated LiDAR" },
+        ParamSpec { name: "profile", kind: ParamKind::Choice(&["outdoor", "indoor", "paper", "noisy"]), default: ParamDefault::Value("\"outdoor\""), doc: "parameter set: paper = its three terms; indoor = the paper's; outdoor = tuned on simulated LiDAR; noisy = real sweeps with noisy normals: no merging by similarity, fragments under 20 points absorbed (with expand's noisy profile)" },
         ParamSpec { name: "terms", kind: ParamKind::StrList, default: ParamDefault::Optional, doc: "geometric terms averaged: color, scale, iou (the paper's), boundary, continuity, step (unset = the profile's)" },
         ParamSpec { name: "merge_threshold", kind: ParamKind::Float { min: 0.0, max: 2.0 }, default: ParamDefault::Optional, doc: "Condition 3: S at which a neighbour joins the segment (unset = the profile's, 1.25)" },
         ParamSpec { name: "seed_threshold", kind: ParamKind::Float { min: 0.0, max: 2.0 }, default: ParamDefault::Optional, doc: "Condition 4: S at which it also grows the segment further (unset = the profile's, 1.5)" },
-        ParamSpec { name: "absorb", kind: ParamKind::Int { min: 0, max: 1_000_000 }, default: ParamDefault::Optional, doc: "a segment of fewer points joins the adjacent segment it shares most k-NN edges with; 0 = never (unset = the profile's: outdoor 5, paper 0)" },
+        ParamSpec { name: "absorb", kind: ParamKind::Int { min: 0, max: 1_000_000 }, default: ParamDefault::Optional, doc: "a segment of fewer points joins the adjacent segment it shares most k-NN edges with; 0 = never (unset = the profile's: outdoor 5, noisy 20, paper 0)" },
         ParamSpec { name: "semantic_weight", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.0"), doc: "a: weight of M_seg (used only where class distributions exist)" },
         ParamSpec { name: "dilation", kind: ParamKind::Float { min: 0.0, max: 10.0 }, default: ParamDefault::Optional, doc: "metres each box grows by before M_iou (unset = the profile's)" },
         ParamSpec { name: "step_scale", kind: ParamKind::Float { min: 0.001, max: 10.0 }, default: ParamDefault::Optional, doc: "metres of tangent-plane offset at which the step term falls to 1/e (unset = the profile's)" },
@@ -27,6 +27,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         let mut config = match p.str("profile") {
             "indoor" => MergeConfig::indoor(),
             "paper" => MergeConfig::paper(),
+            "noisy" => MergeConfig::noisy(),
             _ => MergeConfig::outdoor(),
         };
         if p.has("terms") {
