@@ -160,14 +160,14 @@ pub fn offroad_sequences(root: &Path) -> Result<Vec<String>> {
 }
 
 /// How one report row makes segments: the expansion before the merge, and the merge.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Profile {
+#[derive(Debug, Clone)]
+struct Profile {
     /// The row's name.
-    pub name: &'static str,
+    name: &'static str,
     /// Region expansion.
-    pub expand: ExpandConfig,
+    expand: ExpandConfig,
     /// The merge.
-    pub merge: MergeConfig,
+    merge: MergeConfig,
 }
 
 /// Merge every frame (expansion done) with `config` and measure.

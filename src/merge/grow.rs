@@ -164,19 +164,11 @@ fn absorb_fragments(graph: &ClusterGraph, stats: &[ClusterStats], sets: &mut Uni
     for (c, s) in stats.iter().enumerate() {
         points[sets.find(c as u32) as usize] += s.size;
     }
-    // Smallest first, ties in id order: a counting sort, since sizes are under `absorb`.
-    let mut first_of_size = vec![0usize; absorb as usize + 1];
-    for s in stats.iter().filter(|s| s.size < absorb) {
-        first_of_size[s.size as usize + 1] += 1;
-    }
-    for size in 1..first_of_size.len() {
-        first_of_size[size] += first_of_size[size - 1];
-    }
-    let mut pending = vec![0u32; first_of_size[absorb as usize]];
-    for (c, s) in stats.iter().enumerate().filter(|(_, s)| s.size < absorb) {
-        pending[first_of_size[s.size as usize]] = c as u32;
-        first_of_size[s.size as usize] += 1;
-    }
+    // Smallest first, ties in id order (the sort is stable).
+    let mut pending: Vec<u32> = (0..stats.len() as u32)
+        .filter(|&c| stats[c as usize].size < absorb)
+        .collect();
+    pending.sort_by_key(|&c| stats[c as usize].size);
     let mut moved = true;
     while moved {
         moved = false;
