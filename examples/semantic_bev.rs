@@ -38,6 +38,7 @@ fn main() {
         frame.sensor_origin,
         a.normals.as_deref(),
         a.curvature.as_deref(),
+        &classes.things(),
     );
     prepare_detect(&mut frame, &prediction, &classes);
     let boxes = detect_boxes(&mut frame, BoxSource::Fitted, &classes);
@@ -88,6 +89,7 @@ fn prepare_detect(frame: &mut Frame, prediction: &lidarflow::learn::Prediction, 
     a.semantic = Some(prediction.semantic.clone());
     a.semantic_score = Some(prediction.score.clone());
     a.object_votes = prediction.votes.clone();
+    a.thing_scores = prediction.things.clone();
 }
 
 /// `detect`'s boxes of a prepared frame, with its defaults but the box source.

@@ -556,3 +556,87 @@ fn a_car_the_merge_joined_to_a_larger_wall_is_still_an_object_scored_by_its_shar
     assert!((objects[0].score - n_car as f32 / n as f32).abs() < 1e-6);
     assert!(instance[n_car..].iter().all(|&i| i == 0), "the wall is no object");
 }
+
+#[test]
+fn a_car_the_network_leans_towards_without_calling_it_gets_a_candidate_box_ranked_after_the_called_one() {
+    use lidarflow::detect::{annotate, DetectConfig};
+    use lidarflow::frame::ThingScores;
+    let classes = lidarflow::ClassTable::default();
+    let (car, terrain, road) = (
+        classes.id("car").unwrap(),
+        classes.id("terrain").unwrap(),
+        classes.id("road").unwrap(),
+    );
+    let called = boxed([10.0, 5.0, 0.8], [4.2, 1.8, 1.55], 0.3);
+    let leaned = boxed([25.0, -6.0, 0.8], [4.2, 1.8, 1.55], -0.4);
+    let mut points = lidarflow::PointCloud::with_capacity(4000);
+    let (mut semantic, mut segment, mut thing) = (Vec::new(), Vec::new(), Vec::new());
+    // The called car (segment 1); the leaned-towards car, called terrain at car
+    // probability 0.3 (segment 2); a road patch at car probability 0.05 (segment 3).
+    for (b, class, seg, p) in [(&called, car, 1, 0.0), (&leaned, terrain, 2, 0.3)] {
+        for q in sample_surface(b, 0.1, false) {
+            points.push(q[0], q[1], q[2], 0.5);
+            semantic.push(class);
+            segment.push(seg);
+            thing.push(p);
+        }
+    }
+    let (n_called, n_leaned) = (
+        sample_surface(&called, 0.1, false).len(),
+        sample_surface(&leaned, 0.1, false).len(),
+    );
+    for i in 0..40 {
+        for j in 0..20 {
+            points.push(-10.0 + 0.5 * i as f32, 10.0 + 0.5 * j as f32, 0.0, 0.2);
+            semantic.push(road);
+            segment.push(3);
+            thing.push(0.05);
+        }
+    }
+    let n = points.len();
+    let run = |candidates: f32| {
+        let mut frame = lidarflow::Frame::new(0, 0, "velo_link", points.clone());
+        let a = &mut frame.annotations;
+        a.semantic = Some(semantic.clone());
+        a.semantic_score = Some(vec![0.8; n]);
+        a.segment = Some(segment.clone());
+        a.thing_scores = Some(ThingScores {
+            class: vec![car; n],
+            score: thing.clone(),
+        });
+        let config = DetectConfig {
+            candidates,
+            ..DetectConfig::default()
+        };
+        annotate(&mut frame, &config, &classes).unwrap();
+        (frame.annotations.boxes, frame.annotations.instance.unwrap())
+    };
+    let support = |n: usize| n as f32 / (n as f32 + lidarflow::detect::SUPPORT);
+    let (off, _) = run(2.0);
+    assert_eq!(off.len(), 1, "without candidates only the called car: {off:?}");
+    let (boxes, instance) = run(0.2);
+    assert_eq!(
+        boxes.len(),
+        2,
+        "the called car and the candidate, not the road: {boxes:?}"
+    );
+    assert_eq!(boxes[0], off[0], "the called car's box comes first, unchanged");
+    let candidate = &boxes[1];
+    assert_eq!(candidate.class, car);
+    assert_eq!(candidate.instance, 0, "a candidate names no instance");
+    assert!(bev_iou(candidate, &leaned) > 0.9, "{candidate:?}");
+    // Its whole segment leans to car (share 1), at probability 0.3, times its support.
+    let want = 0.3 * support(n_leaned);
+    assert!(
+        (candidate.score - want).abs() < 1e-4,
+        "score {} against {want}",
+        candidate.score
+    );
+    assert!((boxes[0].score - 0.8 * support(n_called)).abs() < 1e-4);
+    // The leaned-towards points keep the network's class: no instance.
+    assert!(instance[n_called..n_called + n_leaned].iter().all(|&i| i == 0));
+    assert!(instance[..n_called].iter().all(|&i| i == instance[0] && i > 0));
+    // Below the road's probability threshold nothing more: at 0.04 the road patch is a candidate too.
+    let (low, _) = run(0.04);
+    assert_eq!(low.len(), 3, "{low:?}");
+}

@@ -79,6 +79,8 @@ fn the_shipped_detection_model_boxes_the_cars_of_a_held_out_drive_from_its_votes
         format!("rerun.save={}", dir.path().join("r.rrd").display()),
         "segment.model=models/sim-range-det-20".into(),
         "detect.boxes=learned".into(),
+        // The head's boxes alone, without the candidates of the classes' scores.
+        "detect.candidates=2".into(),
     ])
     .unwrap();
     assert!(report.error.is_none(), "{:?}", report.error);
@@ -95,26 +97,96 @@ fn the_shipped_detection_model_boxes_the_cars_of_a_held_out_drive_from_its_votes
     );
 }
 
+/// Frame 0 of simulated seed 7 (the shipped models trained on seeds 300-315), through `geometry`.
+fn held_out_frame(classes: &ClassTable) -> lidarflow::Frame {
+    let config = SimConfig {
+        seed: 7,
+        labels: LabelCount::Count(20),
+        ..Default::default()
+    };
+    let mut frame = lidarflow::sim::Simulator::new(config, classes).frame(0);
+    lidarflow::geometry::annotate(&mut frame, lidarflow::geometry::GeometryConfig::default());
+    frame
+}
+
+#[test]
+fn each_pixel_reports_its_most_probable_thing_class_beside_its_winner() {
+    // `detect.candidates` reads these: the best thing class of a pixel and its softmax probability,
+    // the winner's own where a thing class wins, never more than the winner's elsewhere.
+    let classes = ClassTable::default();
+    let frame = held_out_frame(&classes);
+    let a = &frame.annotations;
+    let model = SegmentModel::load(
+        &root().join("models/sim-range-20"),
+        &cpu_device("flex").unwrap(),
+        &classes,
+    )
+    .unwrap()
+    .with_direct_inference();
+    let image = model.card.view.project(&frame.points, frame.sensor_origin);
+    let features = image.features(&frame.points, a.normals.as_deref(), a.curvature.as_deref());
+    let things = classes.things();
+    let plain = model.classify_pixels(&image, features.clone(), &[]);
+    let px = model.classify_pixels(&image, features, &things);
+    assert!(plain.things.class.is_empty() && plain.things.score.is_empty());
+    assert_eq!(
+        (&px.class, &px.score),
+        (&plain.class, &plain.score),
+        "asking for things changes no label"
+    );
+    let (mut thing_won, mut stuff_won) = (0, 0);
+    for p in (0..px.class.len()).filter(|&p| px.class[p] != 0) {
+        let (c, s) = (px.things.class[p], px.things.score[p]);
+        assert!(things.contains(&c), "pixel {p}: class {c} is no thing class");
+        if classes.is_thing(px.class[p]) {
+            thing_won += 1;
+            assert_eq!(c, px.class[p], "pixel {p}");
+            assert!((s - px.score[p]).abs() < 1e-6, "pixel {p}: {s} against {}", px.score[p]);
+        } else {
+            stuff_won += 1;
+            assert!(
+                (0.0..=px.score[p]).contains(&s),
+                "pixel {p}: {s} against {}",
+                px.score[p]
+            );
+        }
+    }
+    assert!(
+        thing_won > 100 && stuff_won > 1000,
+        "{thing_won} thing and {stuff_won} stuff pixels"
+    );
+    // Per point, the own pixel's.
+    let prediction = model.predict(
+        &frame.points,
+        frame.sensor_origin,
+        a.normals.as_deref(),
+        a.curvature.as_deref(),
+        &things,
+    );
+    let per_point = prediction.things.expect("asked for");
+    for (i, &p) in image.pixel_of_point.iter().enumerate().filter(|(_, &p)| p != u32::MAX) {
+        assert_eq!(
+            (per_point.class[i], per_point.score[i]),
+            (px.things.class[p as usize], px.things.score[p as usize])
+        );
+    }
+}
+
 #[test]
 fn the_direct_backend_labels_a_held_out_frame_as_burn_does() {
     // `segment.backend = "direct"` (the default) runs lidarflow's own convolutions over
     // the burn weights; burn's Flex backend is the reference. Sums in another order
     // may flip a point whose two best classes tie to float rounding, no more.
     let classes = ClassTable::default();
-    let config = SimConfig {
-        seed: 7,
-        labels: LabelCount::Count(20),
-        ..Default::default()
-    };
-    let mut frame = lidarflow::sim::Simulator::new(config, &classes).frame(0);
-    lidarflow::geometry::annotate(&mut frame, lidarflow::geometry::GeometryConfig::default());
+    let frame = held_out_frame(&classes);
     let a = &frame.annotations;
     let (normals, curvature) = (a.normals.as_deref(), a.curvature.as_deref());
     for model in ["models/sim-range-20", "models/sim-range-det-20"] {
         let flex = SegmentModel::load(&root().join(model), &cpu_device("flex").unwrap(), &classes).unwrap();
         let direct = flex.clone().with_direct_inference();
-        let want = flex.predict(&frame.points, frame.sensor_origin, normals, curvature);
-        let got = direct.predict(&frame.points, frame.sensor_origin, normals, curvature);
+        let things = classes.things();
+        let want = flex.predict(&frame.points, frame.sensor_origin, normals, curvature, &things);
+        let got = direct.predict(&frame.points, frame.sensor_origin, normals, curvature, &things);
         let n = frame.points.len();
         let differ = want.semantic.iter().zip(&got.semantic).filter(|(a, b)| a != b).count();
         assert!(

@@ -42,6 +42,7 @@ pub struct SegmentBench {
 /// Run the benchmark; returns the report.
 pub fn run(b: &SegmentBench) -> Result<String> {
     let classes = ClassTable::default();
+    let things = classes.things();
     let mut frame = match &b.kitti {
         Some(path) => {
             let (points, _) = without_no_returns(&read_velodyne(path)?);
@@ -84,7 +85,7 @@ pub fn run(b: &SegmentBench) -> Result<String> {
             let image = model.card.view.project(&frame.points, frame.sensor_origin);
             let features = image.features(&frame.points, Some(&normals), Some(&curvature));
             let t1 = Instant::now();
-            let pixels = model.classify_pixels(&image, features);
+            let pixels = model.classify_pixels(&image, features, &things);
             let t2 = Instant::now();
             let labels = image.labels_to_points(&pixels.class, &pixels.score, model.card.vote);
             // A model with the detection head also turns its output into each point's vote.

@@ -24,7 +24,7 @@ pub use nms::{nms, nms_first_then};
 pub use votes::{group_votes, VoteGroup, VoteGrouping};
 
 use crate::error::{Error, Result};
-use crate::frame::{Box3, ClassTable, Frame, PointCloud};
+use crate::frame::{Box3, ClassTable, Frame, PointCloud, ThingScores, UNLABELLED};
 
 /// Where a frame's boxes come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,6 +43,12 @@ pub enum BoxSource {
 /// Default [`DetectConfig::support`], tuned on simulated seeds 100-101
 /// (docs/results.md): a box of 30 points ranks at half its class confidence.
 pub const SUPPORT: f32 = 30.0;
+
+/// Default [`DetectConfig::candidates`], chosen on simulated seeds 100-101
+/// (docs/results.md): car recall@0.5 0.659 → 0.715 for 1.8× the car boxes;
+/// lower thresholds found a few more cars for many more boxes (0.05: 0.723
+/// for 2.6×).
+pub const CANDIDATES: f32 = 0.1;
 
 /// Settings of [`annotate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,6 +73,12 @@ pub struct DetectConfig {
     /// Refit each learned box to the points that voted for it (the fitter's
     /// box, the head's class and score); else the votes' mean box.
     pub refit: bool,
+    /// Points the network does not call a thing but gives a thing class at
+    /// least this probability (the frame's `thing_scores`) make candidate
+    /// objects of that class, boxed like the others, scored by that
+    /// probability and kept only where no other box of their class overlaps
+    /// them; above 1, none.
+    pub candidates: f32,
 }
 
 impl Default for DetectConfig {
@@ -80,6 +92,7 @@ impl Default for DetectConfig {
             source: BoxSource::Fitted,
             votes: VoteGrouping::default(),
             refit: true,
+            candidates: CANDIDATES,
         }
     }
 }
@@ -225,6 +238,39 @@ fn refit_to_voters(
     }
 }
 
+/// Boxes of the objects the network leans towards without calling them
+/// ([`DetectConfig::candidates`]): the points of a stuff class whose most
+/// probable thing class reaches the threshold take that class, and their
+/// segments are split and boxed as [`fit_objects`] does, each box scored by
+/// its points' mean probability. They name no instance: the points keep the
+/// network's class.
+fn candidate_boxes(
+    points: &PointCloud,
+    semantic: &[u16],
+    segment: &[u32],
+    things: &ThingScores,
+    ground: &GroundGrid,
+    config: &DetectConfig,
+    classes: &ClassTable,
+) -> Vec<Box3> {
+    let leaning: Vec<u16> = semantic
+        .iter()
+        .zip(things.class.iter().zip(&things.score))
+        .map(|(&c, (&thing, &p))| {
+            if !classes.is_thing(c) && p >= config.candidates {
+                thing
+            } else {
+                UNLABELLED
+            }
+        })
+        .collect();
+    let (_, mut boxes) = fit_objects_on(points, &leaning, segment, Some(&things.score), ground, config, classes);
+    for b in &mut boxes {
+        b.instance = 0;
+    }
+    boxes
+}
+
 /// Instances and boxes of a frame from its predicted classes (`semantic`, the
 /// network's) and merged `segment`s: writes `instance` and `boxes`. Fitted
 /// boxes come from [`fit_objects`]; learned ones from the frame's
@@ -237,9 +283,10 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
         ));
     };
     let p = &frame.points;
+    let candidates = a.thing_scores.as_ref().filter(|_| config.candidates <= 1.0);
     // Fitted and refitted boxes reach down to the ground; learned boxes kept as
     // the head voted them need no grid.
-    let ground = (config.source != BoxSource::Learned || config.refit)
+    let ground = (config.source != BoxSource::Learned || config.refit || candidates.is_some())
         .then(|| GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes));
     let ground = ground.as_ref();
     let (instance, fitted) = if config.source == BoxSource::Learned {
@@ -284,11 +331,20 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
                 .collect()
         }
     };
-    frame.annotations.boxes = match config.source {
+    let boxes = match config.source {
         BoxSource::Fitted => nms(&fitted, config.nms),
         BoxSource::Learned => nms(&learned, config.nms),
         BoxSource::Both => nms_first_then(&fitted, &learned, config.nms),
     };
+    let boxes = match candidates {
+        Some(things) => {
+            let ground = ground.expect("built for the candidates");
+            let more = candidate_boxes(p, semantic, segment, things, ground, config, classes);
+            nms_first_then(&boxes, &more, config.nms)
+        }
+        None => boxes,
+    };
+    frame.annotations.boxes = boxes;
     frame.annotations.instance = Some(instance);
     Ok(())
 }

@@ -101,6 +101,11 @@ impl ClassTable {
     pub fn is_thing(&self, id: u16) -> bool {
         self.get(id).is_some_and(|c| c.thing)
     }
+
+    /// The ids of the thing classes.
+    pub fn things(&self) -> Vec<u16> {
+        (0..self.len() as u16).filter(|&c| self.is_thing(c)).collect()
+    }
 }
 
 impl Default for ClassTable {

@@ -315,8 +315,23 @@ pub struct Annotations {
     /// with `--task detect`): what `detect` groups into learned boxes. Not
     /// carried across process edges (`segment` and `detect` run in one worker).
     pub object_votes: Option<Vec<ObjectVote>>,
+    /// The most probable thing class of each point by the network, and its
+    /// probability, whichever class won (network stage): where `detect` looks
+    /// for objects the network leans towards without calling them. Not carried
+    /// across process edges, as `object_votes`.
+    pub thing_scores: Option<ThingScores>,
     /// Predicted boxes.
     pub boxes: Vec<Box3>,
+}
+
+/// Per point, the thing class the network gives the highest probability and
+/// that probability (class 0 and probability 0 where no thing class applies).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ThingScores {
+    /// Class id per point.
+    pub class: Vec<u16>,
+    /// Its softmax probability per point.
+    pub score: Vec<f32>,
 }
 
 /// One point's vote for the object it belongs to (VoteNet-style): how sure

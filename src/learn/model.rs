@@ -13,10 +13,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::detection::{self, PixelRays};
-use super::range_image::{RangeImage, RangeView, Vote, INPUT_CHANNELS};
+use super::range_image::{RangeImage, RangeView, Vote, INPUT_CHANNELS, NONE};
 use super::range_net::{PackedRangeNet, RangeNet, RangeNetConfig};
 use crate::error::{Error, Result};
-use crate::frame::{ClassTable, ObjectVote, PointCloud, UNLABELLED};
+use crate::frame::{ClassTable, ObjectVote, PointCloud, ThingScores, UNLABELLED};
 
 /// The format tag of `model.json`.
 pub const FORMAT: &str = "lidarflow-model/1";
@@ -65,6 +65,9 @@ pub struct Prediction {
     pub score: Vec<f32>,
     /// The detection head's vote per point, when the model has the head.
     pub votes: Option<Vec<ObjectVote>>,
+    /// The most probable of the asked thing classes per point, from its own
+    /// pixel, when any were asked for.
+    pub things: Option<ThingScores>,
 }
 
 /// What the network says of each pixel of an image.
@@ -76,6 +79,8 @@ pub struct PixelPrediction {
     pub score: Vec<f32>,
     /// The detection head's output `[detection::CHANNELS, pixels]`, channel-major, when the model has the head.
     pub detection: Option<Vec<f32>>,
+    /// The most probable of the asked thing classes per pixel (class 0 on empty pixels).
+    pub things: ThingScores,
 }
 
 /// The weights file of a model directory.
@@ -193,8 +198,9 @@ impl SegmentModel {
     }
 
     /// Class and probability per pixel of an image (class 0 on empty pixels),
-    /// from P_out, and the detection head's output where there is one.
-    pub fn classify_pixels(&self, image: &RangeImage, features: Vec<f32>) -> PixelPrediction {
+    /// from P_out, the most probable of the classes `things` (ids) per pixel,
+    /// and the detection head's output where there is one.
+    pub fn classify_pixels(&self, image: &RangeImage, features: Vec<f32>, things: &[u16]) -> PixelPrediction {
         let floats = |t: Tensor<4>| t.into_data().try_into_vec::<f32>().expect("float network output");
         let (logits, detection) = match &self.packed {
             Some(packed) => {
@@ -210,47 +216,95 @@ impl SegmentModel {
         let plane = image.view.pixels();
         let mut class = vec![UNLABELLED; plane];
         let mut score = vec![0f32; plane];
+        let mut thing_class = vec![UNLABELLED; if things.is_empty() { 0 } else { plane }];
+        let mut thing_score = vec![0f32; thing_class.len()];
         // Per pixel and independent; in parallel, as the 19 exponentials a pixel
         // cost as much as a small layer of the network.
-        class
-            .par_iter_mut()
-            .zip(score.par_iter_mut())
-            .enumerate()
-            .filter(|(p, _)| image.winner[*p] != super::range_image::NONE)
-            .for_each(|(p, (class, score))| {
-                let (mut best, mut best_logit) = (0, f32::NEG_INFINITY);
-                for c in 0..classes {
-                    let l = logits[c * plane + p];
-                    if l > best_logit {
-                        (best, best_logit) = (c, l);
-                    }
+        let classify = |p: usize, class: &mut u16, score: &mut f32| {
+            let (mut best, mut best_logit) = (0, f32::NEG_INFINITY);
+            for c in 0..classes {
+                let l = logits[c * plane + p];
+                if l > best_logit {
+                    (best, best_logit) = (c, l);
                 }
-                let sum: f32 = (0..classes).map(|c| (logits[c * plane + p] - best_logit).exp()).sum();
-                *class = best as u16 + 1;
-                *score = 1.0 / sum;
-            });
+            }
+            let sum: f32 = (0..classes).map(|c| (logits[c * plane + p] - best_logit).exp()).sum();
+            *class = best as u16 + 1;
+            *score = 1.0 / sum;
+            (best_logit, sum)
+        };
+        let occupied = |p: &usize| image.winner[*p] != super::range_image::NONE;
+        if things.is_empty() {
+            class
+                .par_iter_mut()
+                .zip(score.par_iter_mut())
+                .enumerate()
+                .filter(|(p, _)| occupied(p))
+                .for_each(|(p, (class, score))| {
+                    classify(p, class, score);
+                });
+        } else {
+            class
+                .par_iter_mut()
+                .zip(score.par_iter_mut())
+                .zip(thing_class.par_iter_mut().zip(thing_score.par_iter_mut()))
+                .enumerate()
+                .filter(|(p, _)| occupied(p))
+                .for_each(|(p, ((class, score), (thing_class, thing_score)))| {
+                    let (best_logit, sum) = classify(p, class, score);
+                    let (c, l) = things
+                        .iter()
+                        .map(|&c| (c, logits[(c as usize - 1) * plane + p]))
+                        .fold((UNLABELLED, f32::NEG_INFINITY), |b, t| if t.1 > b.1 { t } else { b });
+                    *thing_class = c;
+                    *thing_score = (l - best_logit).exp() / sum;
+                });
+        }
         PixelPrediction {
             class,
             score,
             detection,
+            things: ThingScores {
+                class: thing_class,
+                score: thing_score,
+            },
         }
     }
 
-    /// Classes and scores for every point of `points`, seen from a sensor at `origin`.
+    /// Classes and scores for every point of `points`, seen from a sensor at
+    /// `origin`, and the most probable of the classes `things` (ids; none
+    /// when empty) per point.
     pub fn predict(
         &self,
         points: &PointCloud,
         origin: [f32; 3],
         normals: Option<&[[f32; 3]]>,
         curvature: Option<&[f32]>,
+        things: &[u16],
     ) -> Prediction {
         let image = self.card.view.project(points, origin);
         let features = image.features(points, normals, curvature);
-        let pixels = self.classify_pixels(&image, features);
+        let pixels = self.classify_pixels(&image, features, things);
         let (semantic, score) = image.labels_to_points(&pixels.class, &pixels.score, self.card.vote);
         let votes = pixels
             .detection
             .map(|d| detection::votes_of_points(&d, &image, &PixelRays::of(&image, points)));
-        Prediction { semantic, score, votes }
+        let things = (!things.is_empty()).then(|| {
+            let pixel = |p: u32| (p != NONE).then_some(p as usize);
+            let per_point = image.pixel_of_point.iter().map(|&p| pixel(p));
+            ThingScores {
+                class: per_point
+                    .clone()
+                    .map(|p| p.map_or(UNLABELLED, |p| pixels.things.class[p]))
+                    .collect(),
+                score: per_point.map(|p| p.map_or(0.0, |p| pixels.things.score[p])).collect(),
+            }
+        });
+        Prediction {
+            semantic,
+            score,
+            votes,
+            things,
+        }
     }
 }

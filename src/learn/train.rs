@@ -1049,8 +1049,17 @@ mod tests {
         let loaded = SegmentModel::load(dir.path(), &Device::flex(), &table).unwrap();
         assert_eq!(loaded.card, model.card);
         let origin = frame.image.origin;
-        let a = model.predict(&frame.points, origin, Some(&frame.normals), Some(&frame.curvature));
-        let b = loaded.predict(&frame.points, origin, Some(&frame.normals), Some(&frame.curvature));
+        let things = table.things();
+        let predict = |m: &SegmentModel| {
+            m.predict(
+                &frame.points,
+                origin,
+                Some(&frame.normals),
+                Some(&frame.curvature),
+                &things,
+            )
+        };
+        let (a, b) = (predict(&model), predict(&loaded));
         assert_eq!(a, b);
         // Every point is labelled with a real class, and has the head's vote.
         assert!(a.semantic.iter().all(|&c| c > 0));

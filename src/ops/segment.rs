@@ -1,5 +1,6 @@
 //! `segment`: the trained network labels every point ([`crate::learn::SegmentModel`]):
-//! `semantic` and `semantic_score`, then, if asked, votes them over the
+//! `semantic` and `semantic_score`, and each point's most probable thing class
+//! with its probability (`thing_scores`, for `detect`'s candidates), then, if asked, votes them over the
 //! expansion's clusters or the merge's segments ([`crate::learn::region_vote`]).
 //! Inference only, no autodiff.
 
@@ -114,7 +115,10 @@ impl Operator for SegmentStage {
                 })
             })
             .transpose()?;
-        let mut prediction = self.model.predict(&frame.points, frame.sensor_origin, Some(normals), Some(curvature));
+        let things = self.classes.things();
+        let mut prediction =
+            self.model
+                .predict(&frame.points, frame.sensor_origin, Some(normals), Some(curvature), &things);
         if let Some(region) = regions {
             let classes = &self.classes;
             vote_over_regions(&mut prediction.semantic, &mut prediction.score, region, self.region_vote_rule, |c| {
@@ -124,6 +128,7 @@ impl Operator for SegmentStage {
         frame.annotations.semantic = Some(prediction.semantic);
         frame.annotations.semantic_score = Some(prediction.score);
         frame.annotations.object_votes = prediction.votes;
+        frame.annotations.thing_scores = prediction.things;
         Ok(frame)
     }
 }

@@ -400,6 +400,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame> {
             instance: a.instance.map(|b| column("instance", &b, n)).transpose()?,
             // The head's votes stay in the worker that runs `segment` and `detect`.
             object_votes: None,
+            thing_scores: None,
             boxes: boxes(&a.boxes)?,
         },
     };
@@ -618,6 +619,7 @@ mod tests {
                 instance: Some(vec![0, 0, 1, 1, 0]),
                 // Not carried across the edge (see decode).
                 object_votes: None,
+                thing_scores: None,
                 boxes: vec![b],
             },
             passthrough: vec![RecordedMessage {
