@@ -8,7 +8,7 @@ mod common;
 use std::process::Command;
 use std::sync::Arc;
 
-use lidarflow::ops::{Layer, RerunSink, RerunTarget, DEFAULT_DISPLAY_VOXEL};
+use lidarflow::ops::{Layer, RerunSink, RerunTarget, DEFAULT_DISPLAY_VOXEL, DEFAULT_MIN_BOX_SCORE};
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::{ClassTable, Sink};
 
@@ -35,18 +35,25 @@ fn a_recorded_drive_with_every_layer_and_point_verifies_and_holds_what_was_logge
         &Layer::ALL.map(|(_, l)| l),
         &["prediction", "truth_points", "segments", "clusters"],
         0.0,
+        0.0,
     );
 }
 
 #[test]
 fn the_default_layers_log_one_point_per_display_voxel_and_the_boxes_and_nothing_else() {
-    record_and_check(&Layer::DEFAULT, &["prediction"], DEFAULT_DISPLAY_VOXEL);
+    record_and_check(
+        &Layer::DEFAULT,
+        &["prediction"],
+        DEFAULT_DISPLAY_VOXEL,
+        DEFAULT_MIN_BOX_SCORE,
+    );
 }
 
 /// Log three simulated frames with `layers`, one point per `display_voxel`
-/// (0: every point); check the file holds exactly the point layers `expected`
-/// names, with the points and classes of the points shown.
-fn record_and_check(layers: &[Layer], expected: &[&str], display_voxel: f32) {
+/// (0: every point), the predicted boxes scoring at least `min_box_score`;
+/// check the file holds exactly the point layers `expected` names, with the
+/// points and classes of the points shown, and the boxes drawn.
+fn record_and_check(layers: &[Layer], expected: &[&str], display_voxel: f32, min_box_score: f32) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("drive.rrd");
     let classes = Arc::new(ClassTable::default());
@@ -60,13 +67,25 @@ fn record_and_check(layers: &[Layer], expected: &[&str], display_voxel: f32) {
     let mut sink = RerunSink::create("lidarflow-test", RerunTarget::Save(path.clone()), classes.clone())
         .unwrap()
         .with_layers(layers)
-        .with_display_voxel(display_voxel);
+        .with_display_voxel(display_voxel)
+        .with_min_box_score(min_box_score);
     let mut frames = Vec::new();
     for k in 0..3 {
         let mut f = sim.frame(k);
         lidarflow::geometry::annotate(&mut f, Default::default());
         lidarflow::cluster::annotate(&mut f, lidarflow::cluster::ExpandConfig::OUTDOOR).unwrap();
         lidarflow::merge::annotate(&mut f, &lidarflow::merge::MergeConfig::outdoor(), &classes).unwrap();
+        // Predicted boxes: the truth's, scored 0, 1/n, 2/n, … so that some fall under any floor.
+        let truth = f.truth.as_ref().unwrap().boxes.clone();
+        let n = truth.len() as f32;
+        f.annotations.boxes = truth
+            .into_iter()
+            .enumerate()
+            .map(|(k, b)| lidarflow::frame::Box3 {
+                score: k as f32 / n,
+                ..b
+            })
+            .collect();
         sink.write(&f).unwrap();
         frames.push(f);
     }
@@ -103,6 +122,7 @@ fn record_and_check(layers: &[Layer], expected: &[&str], display_voxel: f32) {
             "class_histogram": histogram(&of(f.annotations.semantic.as_ref().unwrap(), f)),
             "truth_histogram": histogram(&of(f.truth.as_ref().unwrap().semantic.as_ref().unwrap(), f)),
             "truth_boxes": f.truth.as_ref().unwrap().boxes.len(),
+            "boxes": f.annotations.boxes.iter().filter(|b| b.score >= min_box_score).count(),
             "segments": f.annotations.segments.len(),
         })).collect::<Vec<_>>(),
     });

@@ -26,7 +26,7 @@ pub use null_sink::NullSink;
 pub use outlier::OutlierStage;
 pub use pace::Pace;
 #[cfg(feature = "rerun")]
-pub use rerun_sink::{Layer, RerunSink, RerunTarget, DEFAULT_DISPLAY_VOXEL};
+pub use rerun_sink::{Layer, RerunSink, RerunTarget, DEFAULT_DISPLAY_VOXEL, DEFAULT_MIN_BOX_SCORE};
 pub use segment::SegmentStage;
 pub use sim_source::SimSource;
 pub use spec::{BuildContext, BuildFn, OpSpec, ParamDefault, ParamKind, ParamSpec, Params, Value};

@@ -12,6 +12,10 @@
 //! an entity from its own positions, so each point layer costs a copy of the
 //! cloud's positions (12 bytes a point): the default logs them once (the
 //! prediction), and the others only when asked for.
+//!
+//! Boxes scoring under `min_box_score` are not drawn: most low-scored boxes
+//! are guesses (far fragments, candidates), and drawn they hide the surer ones.
+//! The MCAP sink keeps every box.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -33,6 +37,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "connect", kind: ParamKind::Str, default: ParamDefault::Value("\"\""), doc: "stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy" },
         ParamSpec { name: "application", kind: ParamKind::Str, default: ParamDefault::Value("\"lidarflow\""), doc: "application id of the recording" },
         ParamSpec { name: "display_voxel", kind: ParamKind::Float { min: 0.0, max: 10.0 }, default: ParamDefault::Value("0.05"), doc: "show one point per cube of this edge, metres (the first in it, with its own labels; the MCAP keeps every point), 0 = every point" },
+        ParamSpec { name: "min_box_score", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Value("0.1"), doc: "draw only the predicted boxes scoring at least this (the MCAP keeps every box; truth boxes are always drawn), 0 = every box" },
         ParamSpec { name: "layers", kind: ParamKind::StrList, default: ParamDefault::Value("[\"prediction\", \"boxes\", \"truth_boxes\"]"), doc: "what to log: prediction, boxes, truth_boxes, clusters, segments, instances, truth_points (each point layer is another copy of the positions)" },
     ],
     replicable: false,
@@ -50,7 +55,8 @@ pub(super) const SPEC: OpSpec = OpSpec {
             .collect::<Result<Vec<_>>>()?;
         let sink = RerunSink::create(p.str("application"), target, ctx.classes.clone())?
             .with_layers(&layers)
-            .with_display_voxel(p.float("display_voxel") as f32);
+            .with_display_voxel(p.float("display_voxel") as f32)
+            .with_min_box_score(p.float("min_box_score") as f32);
         Ok(NodeBody::Sink(Box::new(sink)))
     },
 };
@@ -104,6 +110,12 @@ impl Layer {
 /// the demo's 50 frames at 54 MB instead of 75 MB.
 pub const DEFAULT_DISPLAY_VOXEL: f32 = 0.05;
 
+/// Score under which predicted boxes are not drawn unless told. On simulated
+/// seed 100 (shipped model, `replay.toml`) 2 % of the boxes under 0.1 lie on a
+/// truth box (BEV IoU 0.5) against 8 % of those from 0.1 to 0.2 and 90 % from
+/// 0.4; the floor hides three boxes in four, 11 % of the true ones among them.
+pub const DEFAULT_MIN_BOX_SCORE: f32 = 0.1;
+
 /// Where the recording goes.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum RerunTarget {
@@ -122,6 +134,7 @@ pub struct RerunSink {
     classes: Arc<ClassTable>,
     layers: Vec<Layer>,
     display_voxel: f32,
+    min_box_score: f32,
     frames: u64,
 }
 
@@ -200,6 +213,7 @@ impl RerunSink {
             classes,
             layers: Layer::DEFAULT.to_vec(),
             display_voxel: DEFAULT_DISPLAY_VOXEL,
+            min_box_score: DEFAULT_MIN_BOX_SCORE,
             frames: 0,
         })
     }
@@ -214,6 +228,13 @@ impl RerunSink {
     /// its own labels) instead of every point; 0 shows every point.
     pub fn with_display_voxel(mut self, size: f32) -> Self {
         self.display_voxel = size.max(0.0);
+        self
+    }
+
+    /// Draw only the predicted boxes scoring at least `score` instead of
+    /// [`DEFAULT_MIN_BOX_SCORE`]; 0 draws every box.
+    pub fn with_min_box_score(mut self, score: f32) -> Self {
+        self.min_box_score = score.max(0.0);
         self
     }
 
@@ -273,7 +294,13 @@ impl RerunSink {
             log_points("world/ego/lidar/instances", inst)?;
         }
         if self.logs(Layer::Boxes) {
-            log_boxes(rec, "world/ego/lidar/boxes", &a.boxes, classes)?;
+            let drawn: Vec<Box3> = a
+                .boxes
+                .iter()
+                .filter(|b| b.score >= self.min_box_score)
+                .copied()
+                .collect();
+            log_boxes(rec, "world/ego/lidar/boxes", &drawn, classes)?;
         }
         if let Some(truth) = &frame.truth {
             if let Some(semantic) = truth.semantic.as_ref().filter(|_| self.logs(Layer::TruthPoints)) {

@@ -6,7 +6,7 @@
 `rerun rrd verify` must pass; the recording (read through the SDK's dataframe
 API, on a server bound to 127.0.0.1) must hold, for every expected frame, the
 timelines `frame` and `sensor_time`, the lidar points with exactly the expected
-count and class-id histogram and the truth box count; the segments layer (a
+count and class-id histogram, the truth box count and the predicted boxes drawn; the segments layer (a
 colour per segment) and the truth points when EXPECTED's `layers` name them,
 and no such entity when they do not; and `/world` must carry the class table as
 an AnnotationContext.
@@ -64,6 +64,7 @@ def main(path, expected_path):
     truth = rows(ds, *optional["truth_points"]) if "truth_points" in layers else None
     segments = rows(ds, *optional["segments"]) if "segments" in layers else None
     boxes = rows(ds, "/world/ego/truth/boxes", "Boxes3D:centers")
+    predicted = rows(ds, "/world/ego/lidar/boxes", "Boxes3D:centers") if has(ds, "/world/ego/lidar/boxes", "Boxes3D:centers") else {}
     for f in want["frames"]:
         seq = f["seq"]
         if seq not in points:
@@ -87,6 +88,8 @@ def main(path, expected_path):
                 fail(f"frame {seq}: {len(colours)} segment points in {len(set(colours))} colours, expected {f['points']} in {f['segments']}")
         if len(boxes.get(seq, (None, []))[1]) != f["truth_boxes"]:
             fail(f"frame {seq}: {len(boxes.get(seq, (None, []))[1])} truth boxes, expected {f['truth_boxes']}")
+        if len(predicted.get(seq, (None, []))[1]) != f["boxes"]:
+            fail(f"frame {seq}: {len(predicted.get(seq, (None, []))[1])} predicted boxes drawn, expected {f['boxes']}")
     print(json.dumps({"frames": len(want["frames"]), "layers": layers}))
 
 
