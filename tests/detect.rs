@@ -640,3 +640,92 @@ fn a_car_the_network_leans_towards_without_calling_it_gets_a_candidate_box_ranke
     let (low, _) = run(0.04);
     assert_eq!(low.len(), 3, "{low:?}");
 }
+
+#[test]
+fn a_car_called_car_only_in_part_is_boxed_from_every_point_leaning_to_car() {
+    use lidarflow::detect::{annotate, BoxSource, DetectConfig};
+    use lidarflow::frame::{ObjectVote, ThingScores};
+    let classes = lidarflow::ClassTable::default();
+    let (car, terrain, road) = (
+        classes.id("car").unwrap(),
+        classes.id("terrain").unwrap(),
+        classes.id("road").unwrap(),
+    );
+    // A car ahead, seen from behind and from one side. The network calls its
+    // far half car and its near half terrain at car probability 0.3; one segment.
+    let truth = boxed([14.0, 1.5, 0.78], [4.2, 1.8, 1.55], 0.0);
+    let mut points = lidarflow::PointCloud::with_capacity(4000);
+    let (mut semantic, mut segment, mut thing) = (Vec::new(), Vec::new(), Vec::new());
+    for q in sample_surface(&truth, 0.1, true) {
+        points.push(q[0], q[1], q[2], 0.5);
+        let far = q[0] >= truth.center[0];
+        semantic.push(if far { car } else { terrain });
+        thing.push(if far { 0.9 } else { 0.3 });
+        segment.push(1);
+    }
+    let on_car = points.len();
+    // The road around it.
+    for i in 0..40 {
+        for j in 0..20 {
+            points.push(5.0 + 0.5 * i as f32, -4.0 + 0.5 * j as f32, 0.0, 0.2);
+            semantic.push(road);
+            segment.push(2);
+            thing.push(0.0);
+        }
+    }
+    let n = points.len();
+    let run_from = |candidates: f32, source: BoxSource| {
+        let mut frame = lidarflow::Frame::new(0, 0, "velo_link", points.clone());
+        let a = &mut frame.annotations;
+        a.semantic = Some(semantic.clone());
+        a.semantic_score = Some(vec![0.8; n]);
+        a.segment = Some(segment.clone());
+        a.thing_scores = Some(ThingScores {
+            class: vec![car; n],
+            score: thing.clone(),
+        });
+        // A detection head that sees no object anywhere: no learned box.
+        let nothing = ObjectVote {
+            objectness: 0.0,
+            center: [0.0; 3],
+            size: [0.0; 3],
+            yaw: 0.0,
+        };
+        a.object_votes = Some(vec![nothing; n]);
+        let config = DetectConfig {
+            candidates,
+            source,
+            ..DetectConfig::default()
+        };
+        annotate(&mut frame, &config, &classes).unwrap();
+        (frame.annotations.boxes, frame.annotations.instance.unwrap())
+    };
+    let run = |candidates: f32| run_from(candidates, BoxSource::Fitted);
+    let (called_only, _) = run(2.0);
+    assert_eq!(called_only.len(), 1, "{called_only:?}");
+    let part = bev_iou(&called_only[0], &truth);
+    assert!(
+        part < 0.6,
+        "from the far half alone the box grows past the car: IoU {part}"
+    );
+    let (boxes, instance) = run(0.2);
+    assert_eq!(boxes.len(), 1, "one object, not a car and a candidate: {boxes:?}");
+    let whole = bev_iou(&boxes[0], &truth);
+    assert!(
+        whole > 0.8,
+        "from both halves the box is the car's: IoU {whole}, {:?}",
+        boxes[0]
+    );
+    assert_eq!(boxes[0].class, car);
+    // The instance labels the points called car, and the box names it.
+    let id = boxes[0].instance;
+    assert!(id > 0);
+    for i in 0..on_car {
+        let want = if semantic[i] == car { id } else { 0 };
+        assert_eq!(instance[i], want, "point {i}");
+    }
+    // With learned boxes only, the head finding nothing, the same box comes as a candidate.
+    let (learned, _) = run_from(0.2, BoxSource::Learned);
+    assert_eq!(learned, boxes);
+    assert!(run_from(2.0, BoxSource::Learned).0.is_empty());
+}

@@ -24,7 +24,7 @@ pub use nms::{nms, nms_first_then};
 pub use votes::{group_votes, VoteGroup, VoteGrouping};
 
 use crate::error::{Error, Result};
-use crate::frame::{Box3, ClassTable, Frame, PointCloud, ThingScores, UNLABELLED};
+use crate::frame::{Box3, ClassTable, Frame, PointCloud, ThingScores};
 
 /// Where a frame's boxes come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -74,10 +74,13 @@ pub struct DetectConfig {
     /// box, the head's class and score); else the votes' mean box.
     pub refit: bool,
     /// Points the network does not call a thing but gives a thing class at
-    /// least this probability (the frame's `thing_scores`) make candidate
-    /// objects of that class, boxed like the others, scored by that
-    /// probability and kept only where no other box of their class overlaps
-    /// them; above 1, none.
+    /// least this probability (the frame's `thing_scores`) are fitted as that
+    /// class: with the points it calls that class in their segment they make
+    /// one object (a car called car only in part is boxed from all of it);
+    /// alone they make a candidate object, scored by that probability, ranked
+    /// after every other box and kept only where no box of its class overlaps
+    /// it. The points keep the network's class, and only those it calls a
+    /// thing carry an instance. Above 1, none.
     pub candidates: f32,
 }
 
@@ -238,37 +241,31 @@ fn refit_to_voters(
     }
 }
 
-/// Boxes of the objects the network leans towards without calling them
-/// ([`DetectConfig::candidates`]): the points of a stuff class whose most
-/// probable thing class reaches the threshold take that class, and their
-/// segments are split and boxed as [`fit_objects`] does, each box scored by
-/// its points' mean probability. They name no instance: the points keep the
-/// network's class.
-fn candidate_boxes(
-    points: &PointCloud,
+/// The classes and scores objects are fitted from when candidates are on
+/// ([`DetectConfig::candidates`]): the network's class and its probability,
+/// except that a point of a stuff class whose most probable thing class
+/// reaches the threshold takes that class at that probability. A car the
+/// network calls car in part and terrain elsewhere is then boxed from its
+/// whole visible body, and one it only leans towards becomes a candidate.
+fn fitting_classes(
     semantic: &[u16],
-    segment: &[u32],
+    semantic_score: Option<&[f32]>,
     things: &ThingScores,
-    ground: &GroundGrid,
     config: &DetectConfig,
     classes: &ClassTable,
-) -> Vec<Box3> {
-    let leaning: Vec<u16> = semantic
+) -> (Vec<u16>, Vec<f32>) {
+    semantic
         .iter()
-        .zip(things.class.iter().zip(&things.score))
-        .map(|(&c, (&thing, &p))| {
+        .enumerate()
+        .map(|(i, &c)| {
+            let (thing, p) = (things.class[i], things.score[i]);
             if !classes.is_thing(c) && p >= config.candidates {
-                thing
+                (thing, p)
             } else {
-                UNLABELLED
+                (c, semantic_score.map_or(1.0, |s| s[i]))
             }
         })
-        .collect();
-    let (_, mut boxes) = fit_objects_on(points, &leaning, segment, Some(&things.score), ground, config, classes);
-    for b in &mut boxes {
-        b.instance = 0;
-    }
-    boxes
+        .unzip()
 }
 
 /// Instances and boxes of a frame from its predicted classes (`semantic`, the
@@ -283,27 +280,54 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
         ));
     };
     let p = &frame.points;
-    let candidates = a.thing_scores.as_ref().filter(|_| config.candidates <= 1.0);
+    let leaning = a
+        .thing_scores
+        .as_ref()
+        .filter(|_| config.candidates <= 1.0)
+        .map(|things| fitting_classes(semantic, a.semantic_score.as_deref(), things, config, classes));
+    let (fit_semantic, fit_score) = match &leaning {
+        Some((class, score)) => (class.as_slice(), Some(score.as_slice())),
+        None => (semantic, a.semantic_score.as_deref()),
+    };
     // Fitted and refitted boxes reach down to the ground; learned boxes kept as
     // the head voted them need no grid.
-    let ground = (config.source != BoxSource::Learned || config.refit || candidates.is_some())
+    let ground = (config.source != BoxSource::Learned || config.refit || leaning.is_some())
         .then(|| GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes));
     let ground = ground.as_ref();
-    let (instance, fitted) = if config.source == BoxSource::Learned {
+    let (mut instance, fitted) = if config.source == BoxSource::Learned && leaning.is_none() {
         // The instances still label the points; only their fitted boxes are not wanted.
         let (instance, _) = instances_of_classes(p, semantic, segment, config, classes);
         (instance, Vec::new())
     } else {
-        fit_objects_on(
-            p,
-            semantic,
-            segment,
-            a.semantic_score.as_deref(),
-            ground.expect("built for fitted boxes"),
-            config,
-            classes,
-        )
+        let ground = ground.expect("built for fitted boxes");
+        fit_objects_on(p, fit_semantic, segment, fit_score, ground, config, classes)
     };
+    // Instances label only the points the network calls a thing. An object made
+    // only of points it leans towards is a candidate, and names no instance;
+    // with learned boxes, so is one it calls in part (its called points alone
+    // have no fitted box there).
+    let top = instance.iter().copied().max().unwrap_or(0) as usize;
+    let (mut called, mut leans) = (vec![leaning.is_none(); top + 1], vec![false; top + 1]);
+    if leaning.is_some() {
+        for (id, &c) in instance.iter_mut().zip(semantic) {
+            if classes.is_thing(c) {
+                called[*id as usize] = true;
+            } else {
+                leans[*id as usize] = true;
+                *id = 0;
+            }
+        }
+    }
+    let (candidates, fitted): (Vec<Box3>, Vec<Box3>) = fitted
+        .into_iter()
+        .map(|b| {
+            if called[b.instance as usize] {
+                b
+            } else {
+                Box3 { instance: 0, ..b }
+            }
+        })
+        .partition(|b| b.instance == 0 || (config.source == BoxSource::Learned && leans[b.instance as usize]));
     let learned = match config.source {
         BoxSource::Fitted => Vec::new(),
         BoxSource::Learned | BoxSource::Both => {
@@ -336,13 +360,11 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
         BoxSource::Learned => nms(&learned, config.nms),
         BoxSource::Both => nms_first_then(&fitted, &learned, config.nms),
     };
-    let boxes = match candidates {
-        Some(things) => {
-            let ground = ground.expect("built for the candidates");
-            let more = candidate_boxes(p, semantic, segment, things, ground, config, classes);
-            nms_first_then(&boxes, &more, config.nms)
-        }
-        None => boxes,
+    // Candidates rank after every other box, and stay only where none of their class overlaps them.
+    let boxes = if candidates.is_empty() {
+        boxes
+    } else {
+        nms_first_then(&boxes, &candidates, config.nms)
     };
     frame.annotations.boxes = boxes;
     frame.annotations.instance = Some(instance);
