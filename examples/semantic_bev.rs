@@ -5,8 +5,10 @@
 //! `docs/img/semantic_kitti_NAME.png`, `boxes_kitti_NAME.png` (and
 //! `semantic_kitti_NAME_truth.png`; with a model trained with `--task detect`,
 //! also `boxes_learned_kitti_NAME.png`, the boxes grouped from its votes);
-//! prints the share of points per class and every box. The labels are the
-//! network's own, without the `segment` stage's vote over clusters.
+//! prints the share of points per class and every box. The pictures draw the
+//! boxes the Rerun sink draws by default, those scoring at least
+//! [`DRAWN_FROM`]. The labels are the network's own, without the
+//! `segment` stage's vote over clusters.
 //!
 //! `cargo run --release --example semantic_bev -- models/sim-range-20 ../shared/data/kitti/000000.bin`
 
@@ -62,13 +64,13 @@ fn main() {
         Path::new(&out),
     );
     let mut img = common::bird_eye_image(&frame.points, 50.0, |i| colour_of(prediction.semantic[i]));
-    common::draw_boxes(&mut img, 50.0, &boxes, |b| colour_of(b.class));
+    common::draw_boxes(&mut img, 50.0, &drawn(&boxes), |b| colour_of(b.class));
     common::write_png(&img, Path::new(&format!("docs/img/boxes_kitti_{stem}.png")));
     print_boxes("fitted", &boxes, &classes);
     if prediction.votes.is_some() {
         let learned = detect_boxes(&mut frame, BoxSource::Learned, &classes);
         let mut img = common::bird_eye_image(&frame.points, 50.0, |i| colour_of(prediction.semantic[i]));
-        common::draw_boxes(&mut img, 50.0, &learned, |b| colour_of(b.class));
+        common::draw_boxes(&mut img, 50.0, &drawn(&learned), |b| colour_of(b.class));
         common::write_png(&img, Path::new(&format!("docs/img/boxes_learned_kitti_{stem}.png")));
         print_boxes("learned", &learned, &classes);
     }
@@ -90,6 +92,16 @@ fn prepare_detect(frame: &mut Frame, prediction: &lidarflow::learn::Prediction, 
     a.semantic_score = Some(prediction.score.clone());
     a.object_votes = prediction.votes.clone();
     a.thing_scores = prediction.things.clone();
+}
+
+/// The score from which the pictures draw a box: the Rerun sink's default
+/// `min_box_score` (`lidarflow::ops::DEFAULT_MIN_BOX_SCORE`, behind the
+/// `rerun` feature, which this example does not need).
+const DRAWN_FROM: f32 = 0.1;
+
+/// The boxes a viewer shows by default: those scoring at least [`DRAWN_FROM`].
+fn drawn(boxes: &[Box3]) -> Vec<Box3> {
+    boxes.iter().filter(|b| b.score >= DRAWN_FROM).copied().collect()
 }
 
 /// `detect`'s boxes of a prepared frame, with its defaults but the box source.
