@@ -271,7 +271,9 @@ fn fitting_classes(
 /// Instances and boxes of a frame from its predicted classes (`semantic`, the
 /// network's) and merged `segment`s: writes `instance` and `boxes`. Fitted
 /// boxes come from [`fit_objects`]; learned ones from the frame's
-/// `object_votes` (a model trained with `--task detect`).
+/// `object_votes` (a model trained with `--task detect`); with the frame's
+/// `thing_scores`, the points leaning to a thing class are fitted with it
+/// ([`DetectConfig::candidates`]).
 pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) -> Result<()> {
     let a = &frame.annotations;
     let (Some(semantic), Some(segment)) = (a.semantic.as_deref(), a.segment.as_deref()) else {
