@@ -729,3 +729,24 @@ fn a_car_called_car_only_in_part_is_boxed_from_every_point_leaning_to_car() {
     assert_eq!(learned, boxes);
     assert!(run_from(2.0, BoxSource::Learned).0.is_empty());
 }
+
+#[test]
+fn a_far_car_of_a_dozen_points_is_not_stretched_by_one_stray_road_point() {
+    // A car 50 m ahead, end-on: the sensor sees its rear face, three scan lines
+    // of four points; and one road point 1.5 m in front that the network called car.
+    let truth = boxed([50.0, 2.0, 0.78], [4.2, 1.8, 1.55], 0.0);
+    let rear = truth.center[0] - truth.size[0] / 2.0;
+    let mut points: Vec<[f32; 3]> = Vec::new();
+    for z in [0.4, 0.9, 1.4] {
+        for y in [1.1, 1.7, 2.3, 2.9] {
+            points.push([rear, y, z]);
+        }
+    }
+    points.push([rear - 1.5, 2.0, 0.0]);
+    let b = fit_box(&points, FitMode::Oriented, typical_size("car"), Some(0.0)).unwrap();
+    let iou = bev_iou(&b, &truth);
+    assert!(
+        iou > 0.9,
+        "the box grows from the rear face, not from the stray: IoU {iou}, {b:?}"
+    );
+}

@@ -36,8 +36,13 @@ pub fn typical_size(class: &str) -> Option<[f32; 3]> {
 
 /// Share of points left out at each end of an extent, so strays do not stretch the box.
 const TRIM: f64 = 0.02;
-/// Fewer points than this are taken whole (trimming would cut real edges).
-const TRIM_FROM: usize = 50;
+/// Fewer points than this are taken whole (trimming would cut real edges);
+/// from here on at least one is left out at each end. A far car of a dozen
+/// points the network calls car often holds one road or wall point a metre
+/// off, and that one stretched the box off the car: cutting it from 10 points
+/// on raised car recall@0.5 from 0.720 to 0.735 on simulated seeds 100-101
+/// (docs/results.md); from 5 points on, or more than one point below 50, did worse.
+const TRIM_FROM: usize = 10;
 /// Distance floor of the closeness criterion, metres.
 const CLOSENESS_FLOOR: f64 = 0.01;
 /// A side shorter than this share of its typical size is taken as a partial view.
@@ -48,11 +53,21 @@ const SEARCH_POINTS: usize = 400;
 /// Trims up to this many values off each end in one pass over them; more by selection.
 const ONE_PASS_CUT: usize = 16;
 
-/// The bounds of `values` once [`TRIM`] of them (from [`TRIM_FROM`] values
-/// on) are cut off each end: the `cut`-th smallest and largest, from 0.
+/// Values cut off each end of `n` before taking bounds: [`TRIM`] of them, at
+/// least one, from [`TRIM_FROM`] values on.
+fn trim_count(n: usize) -> usize {
+    if n >= TRIM_FROM {
+        ((n as f64 * TRIM) as usize).max(1)
+    } else {
+        0
+    }
+}
+
+/// The bounds of `values` once [`trim_count`] of them are cut off each end:
+/// the `cut`-th smallest and largest, from 0.
 fn trimmed_bounds(values: &[f64]) -> (f64, f64) {
     let n = values.len();
-    let cut = if n >= TRIM_FROM { (n as f64 * TRIM) as usize } else { 0 };
+    let cut = trim_count(n);
     if cut < ONE_PASS_CUT {
         // Keep the cut + 1 smallest and (negated) largest so far, in order: few
         // values beat the last kept, and nothing is copied or reordered.
@@ -216,14 +231,17 @@ mod tests {
     #[test]
     fn trimmed_bounds_are_the_sorted_values_cut_from_each_end() {
         let mut rng = Rng::new(5, 0);
-        for n in [3, 49, 50, 51, 120, 400, 799, 800, 801, 5000] {
+        // Whole below 10 values; then one off each end, until 2 % is more.
+        let cuts: Vec<usize> = [9, 10, 49, 99, 100, 150].map(trim_count).to_vec();
+        assert_eq!(cuts, vec![0, 1, 1, 1, 2, 3]);
+        for n in [3, 9, 10, 11, 49, 50, 51, 120, 400, 799, 800, 801, 5000] {
             // Coarse values so that ties occur.
             let values: Vec<f64> = (0..n)
                 .map(|_| (rng.range(-10.0, 10.0) * 4.0).round() as f64 / 4.0)
                 .collect();
             let mut sorted = values.clone();
             sorted.sort_by(f64::total_cmp);
-            let cut = if n >= TRIM_FROM { (n as f64 * TRIM) as usize } else { 0 };
+            let cut = trim_count(n);
             assert_eq!(
                 trimmed_bounds(&values),
                 (sorted[cut], sorted[n - 1 - cut]),
