@@ -184,8 +184,22 @@ fn fit_objects_on(
     classes: &ClassTable,
 ) -> (Vec<u32>, Vec<Box3>) {
     let (instance, objects) = instances_of_classes(points, semantic, segment, config, classes);
-    let mut boxes = Vec::with_capacity(objects.len());
-    for object in &objects {
+    let boxes = fit_instances(points, &objects, score, ground, config, classes);
+    (instance, boxes)
+}
+
+/// A box for each of `objects` (those with points enough to fit), naming its
+/// instance, scored as [`fit_objects`] says.
+fn fit_instances<'a>(
+    points: &PointCloud,
+    objects: impl IntoIterator<Item = &'a instances::Instance>,
+    score: Option<&[f32]>,
+    ground: &GroundGrid,
+    config: &DetectConfig,
+    classes: &ClassTable,
+) -> Vec<Box3> {
+    let mut boxes = Vec::new();
+    for object in objects {
         let Some(mut b) = fit_members(points, &object.points, object.class, ground, config, classes) else {
             continue;
         };
@@ -202,7 +216,7 @@ fn fit_objects_on(
         b.score = confidence * supported(object.points.len(), config.support);
         boxes.push(b);
     }
-    (instance, boxes)
+    boxes
 }
 
 /// Voters whose point lies further than this, metres, beyond the voted box's
@@ -296,30 +310,36 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
     let ground = (config.source != BoxSource::Learned || config.refit || leaning.is_some())
         .then(|| GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes));
     let ground = ground.as_ref();
-    let (mut instance, fitted) = if config.source == BoxSource::Learned && leaning.is_none() {
-        // The instances still label the points; only their fitted boxes are not wanted.
-        let (instance, _) = instances_of_classes(p, semantic, segment, config, classes);
-        (instance, Vec::new())
-    } else {
-        let ground = ground.expect("built for fitted boxes");
-        fit_objects_on(p, fit_semantic, segment, fit_score, ground, config, classes)
-    };
-    // Instances label only the points the network calls a thing. An object made
-    // only of points it leans towards is a candidate, and names no instance;
-    // with learned boxes, so is one it calls in part (its called points alone
-    // have no fitted box there).
-    let top = instance.iter().copied().max().unwrap_or(0) as usize;
-    let (mut called, mut leans) = (vec![leaning.is_none(); top + 1], vec![false; top + 1]);
+    let (mut instance, objects) = instances_of_classes(p, fit_semantic, segment, config, classes);
+    // Which objects hold points the network calls a thing, and which points it only leans towards.
+    let top = objects.len();
+    let (mut called, mut leans) = (vec![false; top + 1], vec![false; top + 1]);
+    for (&id, &c) in instance.iter().zip(semantic) {
+        if classes.is_thing(c) {
+            called[id as usize] = true;
+        } else {
+            leans[id as usize] = true;
+        }
+    }
+    // Instances label only the points the network calls a thing.
     if leaning.is_some() {
         for (id, &c) in instance.iter_mut().zip(semantic) {
-            if classes.is_thing(c) {
-                called[*id as usize] = true;
-            } else {
-                leans[*id as usize] = true;
+            if !classes.is_thing(c) {
                 *id = 0;
             }
         }
     }
+    // With learned boxes only the objects with leaning points are boxed here, as candidates.
+    let wanted = objects
+        .iter()
+        .filter(|o| config.source != BoxSource::Learned || leans[o.id as usize]);
+    let fitted = match ground {
+        Some(ground) => fit_instances(p, wanted, fit_score, ground, config, classes),
+        None => Vec::new(),
+    };
+    // An object made only of points the network leans towards is a candidate,
+    // and names no instance; with learned boxes, so is one it calls in part
+    // (its called points alone have no fitted box there).
     let (candidates, fitted): (Vec<Box3>, Vec<Box3>) = fitted
         .into_iter()
         .map(|b| {
@@ -329,7 +349,7 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
                 Box3 { instance: 0, ..b }
             }
         })
-        .partition(|b| b.instance == 0 || (config.source == BoxSource::Learned && leans[b.instance as usize]));
+        .partition(|b| b.instance == 0 || config.source == BoxSource::Learned);
     let learned = match config.source {
         BoxSource::Fitted => Vec::new(),
         BoxSource::Learned | BoxSource::Both => {
