@@ -557,10 +557,71 @@ fn a_car_the_merge_joined_to_a_larger_wall_is_still_an_object_scored_by_its_shar
     assert!(instance[n_car..].iter().all(|&i| i == 0), "the wall is no object");
 }
 
+/// A cloud as `detect` gets it from `segment`: per point the network's class
+/// (probability 0.8), its merged segment and its car probability (the thing
+/// score, car everywhere).
+#[derive(Default)]
+struct LeaningScene {
+    points: lidarflow::PointCloud,
+    semantic: Vec<u16>,
+    segment: Vec<u32>,
+    car_probability: Vec<f32>,
+}
+
+impl LeaningScene {
+    fn push(&mut self, q: [f32; 3], class: u16, segment: u32, car_probability: f32) {
+        self.points.push(q[0], q[1], q[2], 0.5);
+        self.semantic.push(class);
+        self.segment.push(segment);
+        self.car_probability.push(car_probability);
+    }
+
+    /// A 20 m × 10 m patch of ground points 0.5 m apart from `corner`.
+    fn road(&mut self, corner: [f32; 2], class: u16, segment: u32, car_probability: f32) {
+        for i in 0..40 {
+            for j in 0..20 {
+                let q = [corner[0] + 0.5 * i as f32, corner[1] + 0.5 * j as f32, 0.0];
+                self.push(q, class, segment, car_probability);
+            }
+        }
+    }
+
+    /// `detect` on the scene with `candidates` and `source`, under a detection
+    /// head that sees no object anywhere (no learned box): boxes and instances.
+    fn detect(&self, candidates: f32, source: lidarflow::detect::BoxSource) -> (Vec<Box3>, Vec<u32>) {
+        use lidarflow::detect::{annotate, DetectConfig};
+        use lidarflow::frame::{ObjectVote, ThingScores};
+        let classes = lidarflow::ClassTable::default();
+        let n = self.points.len();
+        let mut frame = lidarflow::Frame::new(0, 0, "velo_link", self.points.clone());
+        let a = &mut frame.annotations;
+        a.semantic = Some(self.semantic.clone());
+        a.semantic_score = Some(vec![0.8; n]);
+        a.segment = Some(self.segment.clone());
+        a.thing_scores = Some(ThingScores {
+            class: vec![classes.id("car").unwrap(); n],
+            score: self.car_probability.clone(),
+        });
+        let nothing = ObjectVote {
+            objectness: 0.0,
+            center: [0.0; 3],
+            size: [0.0; 3],
+            yaw: 0.0,
+        };
+        a.object_votes = Some(vec![nothing; n]);
+        let config = DetectConfig {
+            candidates,
+            source,
+            ..DetectConfig::default()
+        };
+        annotate(&mut frame, &config, &classes).unwrap();
+        (frame.annotations.boxes, frame.annotations.instance.unwrap())
+    }
+}
+
 #[test]
 fn a_car_the_network_leans_towards_without_calling_it_gets_a_candidate_box_ranked_after_the_called_one() {
-    use lidarflow::detect::{annotate, DetectConfig};
-    use lidarflow::frame::ThingScores;
+    use lidarflow::detect::BoxSource;
     let classes = lidarflow::ClassTable::default();
     let (car, terrain, road) = (
         classes.id("car").unwrap(),
@@ -569,48 +630,20 @@ fn a_car_the_network_leans_towards_without_calling_it_gets_a_candidate_box_ranke
     );
     let called = boxed([10.0, 5.0, 0.8], [4.2, 1.8, 1.55], 0.3);
     let leaned = boxed([25.0, -6.0, 0.8], [4.2, 1.8, 1.55], -0.4);
-    let mut points = lidarflow::PointCloud::with_capacity(4000);
-    let (mut semantic, mut segment, mut thing) = (Vec::new(), Vec::new(), Vec::new());
+    let mut scene = LeaningScene::default();
     // The called car (segment 1); the leaned-towards car, called terrain at car
     // probability 0.3 (segment 2); a road patch at car probability 0.05 (segment 3).
     for (b, class, seg, p) in [(&called, car, 1, 0.0), (&leaned, terrain, 2, 0.3)] {
         for q in sample_surface(b, 0.1, false) {
-            points.push(q[0], q[1], q[2], 0.5);
-            semantic.push(class);
-            segment.push(seg);
-            thing.push(p);
+            scene.push(q, class, seg, p);
         }
     }
     let (n_called, n_leaned) = (
         sample_surface(&called, 0.1, false).len(),
         sample_surface(&leaned, 0.1, false).len(),
     );
-    for i in 0..40 {
-        for j in 0..20 {
-            points.push(-10.0 + 0.5 * i as f32, 10.0 + 0.5 * j as f32, 0.0, 0.2);
-            semantic.push(road);
-            segment.push(3);
-            thing.push(0.05);
-        }
-    }
-    let n = points.len();
-    let run = |candidates: f32| {
-        let mut frame = lidarflow::Frame::new(0, 0, "velo_link", points.clone());
-        let a = &mut frame.annotations;
-        a.semantic = Some(semantic.clone());
-        a.semantic_score = Some(vec![0.8; n]);
-        a.segment = Some(segment.clone());
-        a.thing_scores = Some(ThingScores {
-            class: vec![car; n],
-            score: thing.clone(),
-        });
-        let config = DetectConfig {
-            candidates,
-            ..DetectConfig::default()
-        };
-        annotate(&mut frame, &config, &classes).unwrap();
-        (frame.annotations.boxes, frame.annotations.instance.unwrap())
-    };
+    scene.road([-10.0, 10.0], road, 3, 0.05);
+    let run = |candidates: f32| scene.detect(candidates, BoxSource::Fitted);
     let support = |n: usize| n as f32 / (n as f32 + lidarflow::detect::SUPPORT);
     let (off, _) = run(2.0);
     assert_eq!(off.len(), 1, "without candidates only the called car: {off:?}");
@@ -643,8 +676,7 @@ fn a_car_the_network_leans_towards_without_calling_it_gets_a_candidate_box_ranke
 
 #[test]
 fn a_car_called_car_only_in_part_is_boxed_from_every_point_leaning_to_car() {
-    use lidarflow::detect::{annotate, BoxSource, DetectConfig};
-    use lidarflow::frame::{ObjectVote, ThingScores};
+    use lidarflow::detect::BoxSource;
     let classes = lidarflow::ClassTable::default();
     let (car, terrain, road) = (
         classes.id("car").unwrap(),
@@ -654,53 +686,15 @@ fn a_car_called_car_only_in_part_is_boxed_from_every_point_leaning_to_car() {
     // A car ahead, seen from behind and from one side. The network calls its
     // far half car and its near half terrain at car probability 0.3; one segment.
     let truth = boxed([14.0, 1.5, 0.78], [4.2, 1.8, 1.55], 0.0);
-    let mut points = lidarflow::PointCloud::with_capacity(4000);
-    let (mut semantic, mut segment, mut thing) = (Vec::new(), Vec::new(), Vec::new());
+    let mut scene = LeaningScene::default();
     for q in sample_surface(&truth, 0.1, true) {
-        points.push(q[0], q[1], q[2], 0.5);
         let far = q[0] >= truth.center[0];
-        semantic.push(if far { car } else { terrain });
-        thing.push(if far { 0.9 } else { 0.3 });
-        segment.push(1);
+        scene.push(q, if far { car } else { terrain }, 1, if far { 0.9 } else { 0.3 });
     }
-    let on_car = points.len();
+    let on_car = scene.points.len();
     // The road around it.
-    for i in 0..40 {
-        for j in 0..20 {
-            points.push(5.0 + 0.5 * i as f32, -4.0 + 0.5 * j as f32, 0.0, 0.2);
-            semantic.push(road);
-            segment.push(2);
-            thing.push(0.0);
-        }
-    }
-    let n = points.len();
-    let run_from = |candidates: f32, source: BoxSource| {
-        let mut frame = lidarflow::Frame::new(0, 0, "velo_link", points.clone());
-        let a = &mut frame.annotations;
-        a.semantic = Some(semantic.clone());
-        a.semantic_score = Some(vec![0.8; n]);
-        a.segment = Some(segment.clone());
-        a.thing_scores = Some(ThingScores {
-            class: vec![car; n],
-            score: thing.clone(),
-        });
-        // A detection head that sees no object anywhere: no learned box.
-        let nothing = ObjectVote {
-            objectness: 0.0,
-            center: [0.0; 3],
-            size: [0.0; 3],
-            yaw: 0.0,
-        };
-        a.object_votes = Some(vec![nothing; n]);
-        let config = DetectConfig {
-            candidates,
-            source,
-            ..DetectConfig::default()
-        };
-        annotate(&mut frame, &config, &classes).unwrap();
-        (frame.annotations.boxes, frame.annotations.instance.unwrap())
-    };
-    let run = |candidates: f32| run_from(candidates, BoxSource::Fitted);
+    scene.road([5.0, -4.0], road, 2, 0.0);
+    let run = |candidates: f32| scene.detect(candidates, BoxSource::Fitted);
     let (called_only, _) = run(2.0);
     assert_eq!(called_only.len(), 1, "{called_only:?}");
     let part = bev_iou(&called_only[0], &truth);
@@ -720,14 +714,14 @@ fn a_car_called_car_only_in_part_is_boxed_from_every_point_leaning_to_car() {
     // The instance labels the points called car, and the box names it.
     let id = boxes[0].instance;
     assert!(id > 0);
-    for i in 0..on_car {
-        let want = if semantic[i] == car { id } else { 0 };
-        assert_eq!(instance[i], want, "point {i}");
+    for (i, (&got, &class)) in instance.iter().zip(&scene.semantic).take(on_car).enumerate() {
+        let want = if class == car { id } else { 0 };
+        assert_eq!(got, want, "point {i}");
     }
     // With learned boxes only, the head finding nothing, the same box comes as a candidate.
-    let (learned, _) = run_from(0.2, BoxSource::Learned);
+    let (learned, _) = scene.detect(0.2, BoxSource::Learned);
     assert_eq!(learned, boxes);
-    assert!(run_from(2.0, BoxSource::Learned).0.is_empty());
+    assert!(scene.detect(2.0, BoxSource::Learned).0.is_empty());
 }
 
 #[test]

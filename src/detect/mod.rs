@@ -170,21 +170,8 @@ pub fn fit_objects(
 ) -> (Vec<u32>, Vec<Box3>) {
     let p = points;
     let ground = GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes);
-    fit_objects_on(p, semantic, segment, score, &ground, config, classes)
-}
-
-/// [`fit_objects`] over a ground grid already built.
-fn fit_objects_on(
-    points: &PointCloud,
-    semantic: &[u16],
-    segment: &[u32],
-    score: Option<&[f32]>,
-    ground: &GroundGrid,
-    config: &DetectConfig,
-    classes: &ClassTable,
-) -> (Vec<u32>, Vec<Box3>) {
-    let (instance, objects) = instances_of_classes(points, semantic, segment, config, classes);
-    let boxes = fit_instances(points, &objects, score, ground, config, classes);
+    let (instance, objects) = instances_of_classes(p, semantic, segment, config, classes);
+    let boxes = fit_instances(p, &objects, score, &ground, config, classes);
     (instance, boxes)
 }
 
@@ -311,22 +298,16 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
         .then(|| GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes));
     let ground = ground.as_ref();
     let (mut instance, objects) = instances_of_classes(p, fit_semantic, segment, config, classes);
-    // Which objects hold points the network calls a thing, and which points it only leans towards.
-    let top = objects.len();
-    let (mut called, mut leans) = (vec![false; top + 1], vec![false; top + 1]);
-    for (&id, &c) in instance.iter().zip(semantic) {
+    // Which objects hold points the network calls a thing, and which points it
+    // only leans towards; instances label only the former (without candidates
+    // the latter are in no object).
+    let (mut called, mut leans) = (vec![false; objects.len() + 1], vec![false; objects.len() + 1]);
+    for (id, &c) in instance.iter_mut().zip(semantic) {
         if classes.is_thing(c) {
-            called[id as usize] = true;
+            called[*id as usize] = true;
         } else {
-            leans[id as usize] = true;
-        }
-    }
-    // Instances label only the points the network calls a thing.
-    if leaning.is_some() {
-        for (id, &c) in instance.iter_mut().zip(semantic) {
-            if !classes.is_thing(c) {
-                *id = 0;
-            }
+            leans[*id as usize] = true;
+            *id = 0;
         }
     }
     // With learned boxes only the objects with leaning points are boxed here, as candidates.
