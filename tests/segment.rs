@@ -123,11 +123,11 @@ fn each_pixel_reports_its_most_probable_thing_class_beside_its_winner() {
     )
     .unwrap()
     .with_direct_inference();
-    let image = model.card.view.project(&frame.points, frame.sensor_origin);
-    let features = image.features(&frame.points, a.normals.as_deref(), a.curvature.as_deref());
+    let layout = model.lay_out(&frame.points, frame.sensor_origin);
+    let features = layout.features(&frame.points, a.normals.as_deref(), a.curvature.as_deref());
     let things = classes.things();
-    let plain = model.classify_pixels(&image, features.clone(), &[]);
-    let px = model.classify_pixels(&image, features, &things);
+    let plain = model.classify_units(&layout, features.clone(), &[]);
+    let px = model.classify_units(&layout, features, &things);
     assert!(plain.things.class.is_empty() && plain.things.score.is_empty());
     assert_eq!(
         (&px.class, &px.score),
@@ -164,7 +164,12 @@ fn each_pixel_reports_its_most_probable_thing_class_beside_its_winner() {
         &things,
     );
     let per_point = prediction.things.expect("asked for");
-    for (i, &p) in image.pixel_of_point.iter().enumerate().filter(|(_, &p)| p != u32::MAX) {
+    for (i, &p) in layout
+        .unit_of_point()
+        .iter()
+        .enumerate()
+        .filter(|(_, &p)| p != u32::MAX)
+    {
         assert_eq!(
             (per_point.class[i], per_point.score[i]),
             (px.things.class[p as usize], px.things.score[p as usize])
@@ -309,4 +314,33 @@ fn learned_boxes_from_a_model_without_the_detection_head_say_how_to_get_one() {
         "no summary in {}",
         out.display()
     );
+}
+
+#[test]
+fn the_shipped_point_backbone_model_labels_every_point_of_a_held_out_drive() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    let out = dir.path().join("labels.mcap");
+    // Seed 7: models/sim-fgnet-20 trained on seeds 300-315. The pipelines' default backend
+    // (`direct`) runs the point net on Flex.
+    drive_log(&log, 7, 3, 20);
+    let report = replay(&[
+        format!("source.path={}", log.display()),
+        format!("sink.path={}", out.display()),
+        format!("rerun.save={}", dir.path().join("r.rrd").display()),
+        format!("segment.model={}", root().join("models/sim-fgnet-20").display()),
+    ])
+    .unwrap();
+    assert!(report.error.is_none(), "{:?}", report.error);
+    let eval = evaluate_logs(&out, &log, "/lidarflow/labels", &ClassTable::default()).unwrap();
+    assert_eq!(eval.frames.paired, 3);
+    assert!(eval.pseudo_labels.coverage > 0.999, "{:?}", eval.pseudo_labels);
+    let unlabelled: u64 = eval.semantic.confusion.iter().map(|row| row[0]).sum();
+    assert_eq!(unlabelled, 0, "every point carries its nearest sub-cloud point's class");
+    // Measured 0.31 and 0.80 on these frames (docs/results.md: the point net is weaker than `range`).
+    assert!(eval.semantic.miou > 0.25, "mIoU {}", eval.semantic.miou);
+    assert!(eval.semantic.accuracy > 0.7, "accuracy {}", eval.semantic.accuracy);
+    for class in ["road", "building", "car"] {
+        assert!(eval.semantic.iou[class] > 0.6, "{class}: {:?}", eval.semantic.iou);
+    }
 }

@@ -116,7 +116,7 @@ pub fn run(count: usize, model: Option<&Path>) -> Result<String> {
 /// The model in `dir` for inference, which must have the detection head.
 fn head_model(dir: &Path, classes: &ClassTable) -> Result<SegmentModel> {
     let model = inference_model("direct", |device| SegmentModel::load(dir, device, classes))?;
-    if !model.card.net.detection {
+    if !model.card.net.detection() {
         return Err(Error::msg(format!(
             "{}: this model has no detection head (train one with `lidarflow train --task detect`)",
             dir.display()

@@ -1,6 +1,6 @@
-//! `lidarflow bench segment`: inference ms per frame of the `range` backbone on
-//! each CPU backend (image, network, labels back to points, total), and
-//! training steps per second, on a real KITTI sweep (or a simulated frame).
+//! `lidarflow bench segment`: inference ms per frame of each backbone on each
+//! CPU backend (layout, network, labels back to points, total), and training
+//! steps per second, on a real KITTI sweep (or a simulated frame).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -15,7 +15,7 @@ use lidarflow::learn::dataset::{load, DataSpec, FrontEnd, TrainingFrame};
 use lidarflow::learn::detection::{votes_of_points, PixelRays};
 use lidarflow::learn::model::{ModelCard, SegmentModel};
 use lidarflow::learn::range_image::RangeView;
-use lidarflow::learn::range_net::{LevelTimes, PackedRangeNet, RangeNetConfig};
+use lidarflow::learn::range_net::{LevelTimes, PackedRangeNet};
 use lidarflow::learn::train::{cluster_distributions, TrainConfig, Trainer};
 use lidarflow::learn::{cpu_device, inference_model};
 use lidarflow::sim::{SimConfig, Simulator};
@@ -68,45 +68,62 @@ pub fn run(b: &SegmentBench) -> Result<String> {
     );
     let mut out = format!(
         "segment inference, {source} ({} points), {} threads, median of {}\n\
-         | backend | image + features ms | network ms | labels (and votes) to points ms | total ms |\n|---|---|---|---|---|\n",
+         | backbone | backend | units | layout + features ms | network ms | labels (and votes) to points ms | total ms |\n|---|---|---|---|---|---|---|\n",
         frame.points.len(),
         rayon::current_num_threads(),
         b.runs
     );
     let mut levels = String::new();
-    for backend in ["direct", "flex", "ndarray"] {
-        let model = inference_model(backend, |device| match &b.model {
-            Some(dir) => SegmentModel::load(dir, device, &classes),
-            None => Ok(fresh_model(&classes, device)),
-        })?;
-        let mut times = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
-        for run in 0..=b.runs {
-            let t0 = Instant::now();
-            let image = model.card.view.project(&frame.points, frame.sensor_origin);
-            let features = image.features(&frame.points, Some(&normals), Some(&curvature));
-            let t1 = Instant::now();
-            let pixels = model.classify_pixels(&image, features, &things);
-            let t2 = Instant::now();
-            let labels = image.labels_to_points(&pixels.class, &pixels.score, model.card.vote);
-            // A model with the detection head also turns its output into each point's vote.
-            let votes = pixels
-                .detection
-                .as_deref()
-                .map(|d| votes_of_points(d, &image, &PixelRays::of(&image, &frame.points)));
-            let t3 = Instant::now();
-            assert!(votes.is_none_or(|v| v.len() == frame.points.len()));
-            assert_eq!(labels.0.len(), frame.points.len());
-            if run > 0 {
-                // The first run warms the backend's allocator and kernels up.
-                for (k, (from, to)) in [(t0, t1), (t1, t2), (t2, t3), (t0, t3)].into_iter().enumerate() {
-                    times[k].push(to.duration_since(from).as_secs_f64() * 1e3);
+    // The given model (or fresh `range` weights), and fresh weights of the other backbone.
+    let given = b
+        .model
+        .as_ref()
+        .map(|dir| SegmentModel::load(dir, &cpu_device("flex")?, &classes))
+        .transpose()?;
+    let first = given.as_ref().map_or("range", |m| m.card.net.backbone());
+    for backbone in [first, if first == "range" { "fgnet" } else { "range" }] {
+        let backends: &[&str] = if backbone == "range" {
+            &["direct", "flex", "ndarray"]
+        } else {
+            &["flex", "ndarray"]
+        };
+        for &backend in backends {
+            let model = inference_model(backend, |device| match (&b.model, backbone == first) {
+                (Some(dir), true) => SegmentModel::load(dir, device, &classes),
+                _ => Ok(fresh_model(backbone, &classes, device)),
+            })?;
+            let mut times = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
+            let mut units = 0;
+            for run in 0..=b.runs {
+                let t0 = Instant::now();
+                let layout = model.lay_out(&frame.points, frame.sensor_origin);
+                units = layout.units();
+                let features = layout.features(&frame.points, Some(&normals), Some(&curvature));
+                let t1 = Instant::now();
+                let prediction = model.classify_units(&layout, features, &things);
+                let t2 = Instant::now();
+                let labels = model.labels_to_points(&layout, &prediction);
+                // A model with the detection head also turns its output into each point's vote.
+                let votes = prediction
+                    .detection
+                    .as_deref()
+                    .zip(layout.image())
+                    .map(|(d, image)| votes_of_points(d, image, &PixelRays::of(image, &frame.points)));
+                let t3 = Instant::now();
+                assert!(votes.is_none_or(|v| v.len() == frame.points.len()));
+                assert_eq!(labels.0.len(), frame.points.len());
+                if run > 0 {
+                    // The first run warms the backend's allocator and kernels up.
+                    for (k, (from, to)) in [(t0, t1), (t1, t2), (t2, t3), (t0, t3)].into_iter().enumerate() {
+                        times[k].push(to.duration_since(from).as_secs_f64() * 1e3);
+                    }
                 }
             }
-        }
-        let [f, n, l, t] = times.map(median);
-        out += &format!("| {backend} | {f:.1} | {n:.1} | {l:.1} | {t:.1} |\n");
-        if let Some(packed) = &model.packed {
-            levels = by_level(packed, &model, &frame, &normals, &curvature, b.runs);
+            let [f, n, l, t] = times.map(median);
+            out += &format!("| {backbone} | {backend} | {units} | {f:.1} | {n:.1} | {l:.1} | {t:.1} |\n");
+            if let Some(packed) = &model.packed {
+                levels = by_level(packed, &model, &frame, &normals, &curvature, b.runs);
+            }
         }
     }
     out += &levels;
@@ -119,20 +136,32 @@ pub fn run(b: &SegmentBench) -> Result<String> {
         },
         &classes,
     );
-    let front = FrontEnd::default();
-    let training = TrainingFrame::prepare(sim.frame(0), &front, "sim#0".into())?;
     out += "\ntraining (one frame + its augmented copy per step, all six losses)\n\
-            | backend | steps | s per step | frames per s |\n|---|---|---|---|\n";
-    for (backend, steps) in [("flex", b.steps.max(1)), ("ndarray", (b.steps / 3).max(1))] {
-        let device = cpu_device(backend)?;
-        let mut trainer = Trainer::new(TrainConfig::default(), &classes, &device);
-        trainer.step(&training, 1e-3); // warm-up
-        let t = Instant::now();
-        for _ in 0..steps {
-            trainer.step(&training, 1e-3);
+            | backbone | backend | steps | s per step | frames per s |\n|---|---|---|---|---|\n";
+    for backbone in ["range", "fgnet"] {
+        let config = TrainConfig {
+            backbone: backbone.into(),
+            ..TrainConfig::default()
+        };
+        let front = FrontEnd {
+            net: config.net(classes.len() - 1)?,
+            ..FrontEnd::default()
+        };
+        let training = TrainingFrame::prepare(sim.frame(0), &front, "sim#0".into())?;
+        for (backend, steps) in [("flex", b.steps.max(1)), ("ndarray", (b.steps / 3).max(1))] {
+            let device = cpu_device(backend)?;
+            let mut trainer = Trainer::new(config.clone(), &classes, &device)?;
+            trainer.step(&training, 1e-3); // warm-up
+            let t = Instant::now();
+            for _ in 0..steps {
+                trainer.step(&training, 1e-3);
+            }
+            let per_step = t.elapsed().as_secs_f64() / steps as f64;
+            out += &format!(
+                "| {backbone} | {backend} | {steps} | {per_step:.2} | {:.2} |\n",
+                1.0 / per_step
+            );
         }
-        let per_step = t.elapsed().as_secs_f64() / steps as f64;
-        out += &format!("| {backend} | {steps} | {per_step:.2} | {:.2} |\n", 1.0 / per_step);
     }
     if !b.pseudo.is_empty() {
         out += &pseudo_labels_with_mseg(b, &classes)?;
@@ -156,7 +185,7 @@ fn by_level(
         .map(|_| packed.forward(&features, view.rows, view.cols).times)
         .skip(1) // warm-up
         .collect();
-    let widths = &model.card.net.widths;
+    let widths = model.card.net.widths();
     let mut out = format!(
         "\ndirect network by level, median of {runs}\n| level | image | channels | encoder ms | decoder ms |\n|---|---|---|---|---|\n"
     );
@@ -175,7 +204,11 @@ fn by_level(
     let layout = median(passes.iter().map(|t| t.layout).collect());
     out += &format!(
         "heads (logits{}) {heads:.1} ms, layout in and out {layout:.1} ms\n",
-        if model.card.net.detection { " and detection" } else { "" }
+        if model.card.net.detection() {
+            " and detection"
+        } else {
+            ""
+        }
     );
     out
 }
@@ -189,7 +222,11 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
         .as_ref()
         .ok_or_else(|| lidarflow::Error::msg("--pseudo needs --model (the cluster head to read)"))?;
     let model = SegmentModel::load(dir, &device, classes)?;
-    let front = FrontEnd::default();
+    let front = FrontEnd {
+        view: model.card.view,
+        net: model.card.net.clone(),
+        ..FrontEnd::default()
+    };
     let spec = DataSpec {
         logs: b.pseudo.clone(),
         stride: b.stride.max(1),
@@ -247,11 +284,16 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
     Ok(out)
 }
 
-/// Untrained weights of the shipped shape (timing does not depend on the values).
-fn fresh_model(classes: &ClassTable, device: &burn::tensor::Device) -> SegmentModel {
-    let net = RangeNetConfig::small(classes.len() - 1);
+/// Untrained weights of the shipped shape of `backbone` (timing does not depend on the values).
+fn fresh_model(backbone: &str, classes: &ClassTable, device: &burn::tensor::Device) -> SegmentModel {
+    let net = TrainConfig {
+        backbone: backbone.into(),
+        ..TrainConfig::default()
+    }
+    .net(classes.len() - 1)
+    .expect("both backbones build");
     SegmentModel {
-        card: ModelCard::range(
+        card: ModelCard::new(
             net.clone(),
             RangeView::HDL64,
             classes,

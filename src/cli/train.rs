@@ -8,6 +8,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use lidarflow::detect::DetectConfig;
 use lidarflow::error::{Error, Result};
+use lidarflow::learn::backbone::NetShape;
 use lidarflow::learn::cpu_device;
 use lidarflow::learn::dataset::{load, log_name, DataSpec, FrontEnd};
 use lidarflow::learn::model::{ModelCard, SegmentModel};
@@ -24,9 +25,10 @@ pub struct TrainArgs {
     /// The model directory to write, e.g. models/mine.
     #[arg(long)]
     pub out: PathBuf,
-    /// Backbone: range (the range-view U-Net).
-    #[arg(long, default_value = "range")]
-    pub backbone: String,
+    /// Backbone: range (the range-view U-Net, the default for speed) or
+    /// fgnet (the paper's FG-Net-style point network over a voxel sub-cloud).
+    #[arg(long, value_parser = ["range", "fgnet"])]
+    pub backbone: Option<String>,
     /// Train on every truth label: the fully supervised reference (with
     /// `--task detect`, on the truth's boxes too).
     #[arg(long)]
@@ -147,12 +149,6 @@ impl TrainObserver for Report {
 
 /// Run `lidarflow train`.
 pub fn run(args: &TrainArgs) -> Result<()> {
-    if args.backbone != "range" {
-        return Err(Error::msg(format!(
-            "backbone '{}' is not built yet: only 'range' (the FG-Net point backbone is future work)",
-            args.backbone
-        )));
-    }
     if args.data.is_empty() {
         return Err(Error::msg("--data: give at least one drive log"));
     }
@@ -167,20 +163,38 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if let Some(task) = &args.task {
         config.task = if task == "detect" { Task::Detect } else { Task::Segment };
     }
+    if let Some(backbone) = &args.backbone {
+        config.backbone = backbone.clone();
+    }
     let classes = ClassTable::default();
     let start = args
         .init
         .as_deref()
         .map(|dir| -> Result<ModelCard> {
             let card = SegmentModel::load(dir, &cpu_device("flex")?, &classes)?.card;
-            // The weights fix the shape and the image they were trained on.
-            config.widths = card.net.widths.clone();
+            // The weights fix the backbone, the shape and the layout they were trained on.
+            config.widths = card.net.widths().to_vec();
             config.view = card.view;
+            if let NetShape::Points(points) = &card.net {
+                config.points = points.points;
+                config.blocks = points.blocks;
+            }
+            if args.backbone.as_ref().is_some_and(|b| *b != card.backbone) {
+                return Err(Error::msg(format!(
+                    "{}: a '{}' model cannot start a '{}' run",
+                    dir.display(),
+                    card.backbone,
+                    config.backbone
+                )));
+            }
+            config.backbone = card.backbone.clone();
             Ok(card)
         })
         .transpose()?;
+    let net = config.net(classes.len() - 1)?;
     let front = FrontEnd {
         view: config.view,
+        net,
         merge: if config.merge {
             MergeConfig::outdoor()
         } else {
@@ -276,7 +290,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         return Err(Error::msg("--rerun needs a build with the `rerun` feature"));
     }
     let device = cpu_device(&args.backend)?;
-    let mut trainer = Trainer::new(config.clone(), &classes, &device);
+    let mut trainer = Trainer::new(config.clone(), &classes, &device)?;
     if let (Some(card), Some(dir)) = (&start, &args.init) {
         trainer.start_from(&card.net, &lidarflow::learn::model::weights_path(dir))?;
     }
@@ -300,7 +314,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     training_record["init"] = args.init.as_ref().map(|d| d.display().to_string()).into();
     training_record["seconds"] = seconds.round().into();
     let model = SegmentModel {
-        card: ModelCard::range(
+        card: ModelCard::new(
             trainer.net_config(),
             front.view,
             &classes,

@@ -1,8 +1,8 @@
 //! Frames made ready for training: the geometric front end and the merge run
-//! once, the range image and its input features built, the targets laid out
-//! per pixel. The merge inputs are kept so that the pseudo labels can be
-//! grown again with the cluster network's class distributions (and, for the
-//! detection head, boxed again).
+//! once, the cloud laid out as the network's units (range-image pixels or
+//! sub-cloud points) with its input features. The merge inputs are kept so
+//! that the pseudo labels can be grown again with the cluster network's class
+//! distributions (and, for the detection head, boxed again).
 
 use std::path::{Path, PathBuf};
 
@@ -16,7 +16,9 @@ use crate::merge::{MergeConfig, MergeInputs, Segmentation};
 use crate::rng::Rng;
 use crate::weak_labels::sample_weak_labels;
 
-use super::range_image::{RangeImage, RangeView, NONE};
+use super::backbone::{Layout, NetShape};
+use super::range_image::{RangeView, NONE};
+use super::range_net::RangeNetConfig;
 
 /// The front end a training frame goes through, as in the pipelines.
 #[derive(Debug, Clone)]
@@ -27,8 +29,10 @@ pub struct FrontEnd {
     pub expand: ExpandConfig,
     /// Merging.
     pub merge: MergeConfig,
-    /// The image layout.
+    /// The image layout (and, for every backbone, the input's intensity scale).
     pub view: RangeView,
+    /// The network the frames are laid out for (its backbone decides the units).
+    pub net: NetShape,
     /// Pseudo boxes for the detection head (`--task detect`): how the merged
     /// segments of pseudo-labelled thing classes are boxed. `None`: no boxes.
     pub detect: Option<DetectConfig>,
@@ -44,6 +48,7 @@ impl Default for FrontEnd {
             expand: ExpandConfig::OUTDOOR,
             merge: MergeConfig::outdoor(),
             view: RangeView::HDL64,
+            net: NetShape::Range(RangeNetConfig::small(ClassTable::default().len() - 1)),
             detect: None,
             classes: ClassTable::default(),
         }
@@ -70,9 +75,9 @@ pub struct TrainingFrame {
     pub normals: Vec<[f32; 3]>,
     /// Curvature per point.
     pub curvature: Vec<f32>,
-    /// The range image of the cloud.
-    pub image: RangeImage,
-    /// Input features `[INPUT_CHANNELS, rows, cols]`.
+    /// The cloud as the network's units.
+    pub layout: Layout,
+    /// Input features in the layout's order (see [`Layout::features`]).
     pub features: Vec<f32>,
     /// The clicks.
     pub weak: Vec<WeakLabel>,
@@ -98,11 +103,11 @@ impl TrainingFrame {
         crate::cluster::annotate(&mut frame, front.expand).map_err(|e| Error::msg(format!("{origin}: {e}")))?;
         let merge = MergeInputs::of_frame(&frame, &front.merge).map_err(|e| Error::msg(format!("{origin}: {e}")))?;
         let segmentation = merge.grow(&front.merge, None);
-        let image = front.view.project(&frame.points, frame.sensor_origin);
+        let layout = front.net.lay_out(&front.view, &frame.points, frame.sensor_origin);
         let a = frame.annotations;
         let normals = a.normals.unwrap_or_default();
         let curvature = a.curvature.unwrap_or_default();
-        let features = image.features(&frame.points, Some(&normals), Some(&curvature));
+        let features = layout.features(&frame.points, Some(&normals), Some(&curvature));
         let truth_objects = frame.truth.as_ref().and_then(|t| {
             Some(Objects {
                 instance: t.instance.clone()?,
@@ -115,7 +120,7 @@ impl TrainingFrame {
             points: frame.points,
             normals,
             curvature,
-            image,
+            layout,
             features,
             weak: frame.weak_labels,
             cluster: a.cluster.unwrap_or_default(),
@@ -179,12 +184,12 @@ impl TrainingFrame {
         self.fit_pseudo_boxes(front);
     }
 
-    /// Pixels holding a weak label, with its class: `(pixel, class id)`.
-    pub fn weak_pixels(&self) -> Vec<(usize, u16)> {
+    /// Units holding a weak label, with its class: `(unit, class id)`.
+    pub fn weak_units(&self) -> Vec<(usize, u16)> {
         self.weak
             .iter()
             .filter_map(|w| {
-                let p = *self.image.pixel_of_point.get(w.point as usize)?;
+                let p = *self.layout.unit_of_point().get(w.point as usize)?;
                 (p != NONE).then_some((p as usize, w.class))
             })
             .collect()

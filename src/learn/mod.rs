@@ -1,10 +1,14 @@
 //! The network (paper §III-B, DESIGN §5): weak-label training in burn and
 //! inference for the `segment` operator.
 //!
-//! [`range_image`] lays a cloud out as a rings × azimuth image and takes
-//! labels back to every point; [`range_net`] is the `range` backbone, a conv2d
-//! U-Net with the paper's reconstruction attention, presence and cluster
-//! heads, and a detection head when trained for it; [`direct_conv`] runs its
+//! [`backbone`] puts the two backbones behind one interface of units and
+//! per-unit outputs. [`range_image`] lays a cloud out as a rings × azimuth
+//! image and takes labels back to every point; [`range_net`] is the `range`
+//! backbone, a conv2d U-Net with the paper's reconstruction attention,
+//! presence and cluster heads, and a detection head when trained for it;
+//! [`sub_cloud`] lays a cloud out as a voxel sub-cloud with its levels and
+//! neighbour indices; [`fg_net`] is the `fgnet` backbone, the paper's
+//! FG-Net-style point network over it; [`direct_conv`] runs its
 //! convolutions for inference without burn (the `segment` operator's default,
 //! measured 0.3-0.4× Flex's time); [`detection`] encodes
 //! boxes for that head and holds its losses; [`losses`] holds the loss
@@ -17,14 +21,17 @@
 //! Network class `k` is class id `k + 1` of the class table (`unlabelled` is
 //! never predicted).
 
+pub mod backbone;
 pub mod dataset;
 pub mod detection;
 pub mod direct_conv;
+pub mod fg_net;
 pub mod losses;
 pub mod model;
 pub mod range_image;
 pub mod range_net;
 pub mod region_vote;
+pub mod sub_cloud;
 pub mod train;
 
 pub use model::{Prediction, SegmentModel};

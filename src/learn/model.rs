@@ -8,13 +8,14 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use burn::module::Module;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::Device;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::backbone::{Layout, NetShape, Network};
 use super::detection::{self, PixelRays};
-use super::range_image::{RangeImage, RangeView, Vote, INPUT_CHANNELS, NONE};
-use super::range_net::{PackedRangeNet, RangeNet, RangeNetConfig};
+use super::range_image::{RangeView, Vote, NONE};
+use super::range_net::PackedRangeNet;
 use crate::error::{Error, Result};
 use crate::frame::{ClassTable, ObjectVote, PointCloud, ThingScores, UNLABELLED};
 
@@ -26,11 +27,11 @@ pub const FORMAT: &str = "lidarflow-model/1";
 pub struct ModelCard {
     /// [`FORMAT`].
     pub format: String,
-    /// The backbone (`range`).
+    /// The backbone (`range` or `fgnet`).
     pub backbone: String,
-    /// The network's shape.
-    pub net: RangeNetConfig,
-    /// The image layout.
+    /// The network's shape (for `fgnet`, with its sub-cloud).
+    pub net: NetShape,
+    /// The image layout (`fgnet` reads only its intensity scale).
     pub view: RangeView,
     /// The labels-to-points vote.
     pub vote: Vote,
@@ -48,7 +49,7 @@ pub struct SegmentModel {
     /// Its card.
     pub card: ModelCard,
     /// The network.
-    pub net: RangeNet,
+    pub net: Network,
     /// Where its tensors live.
     pub device: Device,
     /// The network packed for [`super::direct_conv`], when inference runs there
@@ -70,16 +71,16 @@ pub struct Prediction {
     pub things: Option<ThingScores>,
 }
 
-/// What the network says of each pixel of an image.
+/// What the network says of each unit of a layout (pixel or sub-cloud point).
 #[derive(Debug, Clone, PartialEq)]
-pub struct PixelPrediction {
-    /// Class per pixel (0 on empty pixels).
+pub struct UnitPrediction {
+    /// Class per unit (0 on empty pixels).
     pub class: Vec<u16>,
     /// Softmax probability of that class.
     pub score: Vec<f32>,
     /// The detection head's output `[detection::CHANNELS, pixels]`, channel-major, when the model has the head.
     pub detection: Option<Vec<f32>>,
-    /// The most probable of the asked thing classes per pixel (class 0 on empty pixels).
+    /// The most probable of the asked thing classes per unit (class 0 on empty pixels).
     pub things: ThingScores,
 }
 
@@ -94,10 +95,10 @@ pub fn card_path(dir: &Path) -> PathBuf {
 }
 
 impl ModelCard {
-    /// The card of a `range` model of shape `net` over `view` for `classes`,
-    /// with the default vote.
-    pub fn range(
-        net: RangeNetConfig,
+    /// The card of a model of shape `net` over `view` for `classes`, with
+    /// the default vote.
+    pub fn new(
+        net: NetShape,
         view: RangeView,
         classes: &ClassTable,
         training: serde_json::Value,
@@ -105,7 +106,7 @@ impl ModelCard {
     ) -> Self {
         Self {
             format: FORMAT.into(),
-            backbone: "range".into(),
+            backbone: net.backbone().into(),
             net,
             view,
             vote: Vote::default(),
@@ -122,15 +123,16 @@ impl SegmentModel {
         std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
         let json = serde_json::to_string_pretty(&self.card).map_err(|e| Error::msg(e.to_string()))?;
         std::fs::write(card_path(dir), json + "\n").map_err(|e| Error::file(card_path(dir), e))?;
-        self.net.valid().save_file(weights_path(dir)).map_err(|e| {
+        self.net.valid().save_weights(&weights_path(dir)).map_err(|e| {
             Error::msg(format!(
-                "{}: cannot write the weights: {e:?}",
+                "{}: cannot write the weights: {e}",
                 weights_path(dir).display()
             ))
         })
     }
 
-    /// Load from `dir` onto `device`, checking that it is a `range` model for `classes`.
+    /// Load from `dir` onto `device`, checking that its backbone is built and
+    /// that it was trained for `classes`.
     pub fn load(dir: &Path, device: &Device, classes: &ClassTable) -> Result<Self> {
         let card_file = card_path(dir);
         let text = std::fs::read_to_string(&card_file).map_err(|e| Error::file(&card_file, e))?;
@@ -143,11 +145,12 @@ impl SegmentModel {
                 card.format
             )));
         }
-        if card.backbone != "range" {
+        if card.backbone != card.net.backbone() {
             return Err(Error::msg(format!(
-                "{}: backbone '{}' is not built in this version (only 'range')",
+                "{}: backbone '{}' with the shape of a '{}' network (this build knows 'range' and 'fgnet')",
                 card_file.display(),
-                card.backbone
+                card.backbone,
+                card.net.backbone()
             )));
         }
         let ours: Vec<String> = classes.iter().map(|c| c.name.clone()).collect();
@@ -170,8 +173,8 @@ impl SegmentModel {
         let net = card
             .net
             .init(device)
-            .try_load_file(&weights)
-            .map_err(|e| Error::msg(format!("{}: cannot load the weights: {e:?}", weights.display())))?;
+            .load_weights(&weights)
+            .map_err(|e| Error::msg(format!("{}: cannot load the weights: {e}", weights.display())))?;
         Ok(Self {
             card,
             net,
@@ -182,38 +185,43 @@ impl SegmentModel {
 
     /// Run inference through [`super::direct_conv`] rather than burn: the same
     /// outputs to float rounding, in less time on the CPU (`lidarflow bench
-    /// segment`). Training still runs in burn on `device`.
+    /// segment`). Training still runs in burn on `device`. A `fgnet` model has
+    /// no direct path and stays on `device`.
     pub fn with_direct_inference(mut self) -> Self {
-        self.packed = Some(Arc::new(self.net.packed()));
+        self.packed = self.net.range().map(|net| Arc::new(net.packed()));
         self
     }
 
-    /// The input tensor of one image.
-    pub fn input(&self, features: Vec<f32>) -> Tensor<4> {
-        let v = self.card.view;
-        Tensor::from_data(
-            TensorData::new(features, [1, INPUT_CHANNELS, v.rows, v.cols]),
-            &self.device,
-        )
+    /// Lay `points`, seen from `origin`, out as this model's units.
+    pub fn lay_out(&self, points: &PointCloud, origin: [f32; 3]) -> Layout {
+        self.card.net.lay_out(&self.card.view, points, origin)
     }
 
-    /// Class and probability per pixel of an image (class 0 on empty pixels),
-    /// from P_out, the most probable of the classes `things` (ids) per pixel,
+    /// Class and probability per unit of `layout` (class 0 on empty pixels),
+    /// from P_out, the most probable of the classes `things` (ids) per unit,
     /// and the detection head's output where there is one.
-    pub fn classify_pixels(&self, image: &RangeImage, features: Vec<f32>, things: &[u16]) -> PixelPrediction {
-        let floats = |t: Tensor<4>| t.into_data().try_into_vec::<f32>().expect("float network output");
-        let (logits, detection) = match &self.packed {
-            Some(packed) => {
+    pub fn classify_units(&self, layout: &Layout, features: Vec<f32>, things: &[u16]) -> UnitPrediction {
+        let (logits, detection) = match (&self.packed, layout.image()) {
+            (Some(packed), Some(image)) => {
                 let out = packed.forward(&features, image.view.rows, image.view.cols);
                 (out.logits, out.detection)
             }
-            None => {
-                let out = self.net.forward(self.input(features), 0);
-                (floats(out.logits), out.detection.map(floats))
+            _ => {
+                let out = self.net.forward(&layout.input(features, &self.device), false);
+                let detection = out
+                    .detection
+                    .map(|d| d.into_data().try_into_vec::<f32>().expect("float network output"));
+                (
+                    out.logits
+                        .into_data()
+                        .try_into_vec::<f32>()
+                        .expect("float network output"),
+                    detection,
+                )
             }
         };
-        let classes = self.card.net.classes;
-        let plane = image.view.pixels();
+        let classes = self.card.net.classes();
+        let plane = layout.units();
         let mut class = vec![UNLABELLED; plane];
         let mut score = vec![0f32; plane];
         let mut thing_class = vec![UNLABELLED; if things.is_empty() { 0 } else { plane }];
@@ -233,7 +241,8 @@ impl SegmentModel {
             *score = 1.0 / sum;
             (best_logit, sum)
         };
-        let occupied = |p: &usize| image.winner[*p] != super::range_image::NONE;
+        let winner = layout.winner();
+        let occupied = |p: &usize| winner[*p] != NONE;
         if things.is_empty() {
             class
                 .par_iter_mut()
@@ -260,7 +269,7 @@ impl SegmentModel {
                     *thing_score = (l - best_logit).exp() / sum;
                 });
         }
-        PixelPrediction {
+        UnitPrediction {
             class,
             score,
             detection,
@@ -282,22 +291,23 @@ impl SegmentModel {
         curvature: Option<&[f32]>,
         things: &[u16],
     ) -> Prediction {
-        let image = self.card.view.project(points, origin);
-        let features = image.features(points, normals, curvature);
-        let pixels = self.classify_pixels(&image, features, things);
-        let (semantic, score) = image.labels_to_points(&pixels.class, &pixels.score, self.card.vote);
-        let votes = pixels
-            .detection
-            .map(|d| detection::votes_of_points(&d, &image, &PixelRays::of(&image, points)));
+        let layout = self.lay_out(points, origin);
+        let features = layout.features(points, normals, curvature);
+        let units = self.classify_units(&layout, features, things);
+        let (semantic, score) = self.labels_to_points(&layout, &units);
+        let votes = match (units.detection.as_deref(), layout.image()) {
+            (Some(d), Some(image)) => Some(detection::votes_of_points(d, image, &PixelRays::of(image, points))),
+            _ => None,
+        };
         let things = (!things.is_empty()).then(|| {
             let pixel = |p: u32| (p != NONE).then_some(p as usize);
-            let per_point = image.pixel_of_point.iter().map(|&p| pixel(p));
+            let per_point = layout.unit_of_point().iter().map(|&p| pixel(p));
             ThingScores {
                 class: per_point
                     .clone()
-                    .map(|p| p.map_or(UNLABELLED, |p| pixels.things.class[p]))
+                    .map(|p| p.map_or(UNLABELLED, |p| units.things.class[p]))
                     .collect(),
-                score: per_point.map(|p| p.map_or(0.0, |p| pixels.things.score[p])).collect(),
+                score: per_point.map(|p| p.map_or(0.0, |p| units.things.score[p])).collect(),
             }
         });
         Prediction {
@@ -305,6 +315,20 @@ impl SegmentModel {
             score,
             votes,
             things,
+        }
+    }
+
+    /// Labels for every point from per-unit classes and scores: the range
+    /// image's vote ([`super::range_image::RangeImage::labels_to_points`]), or the nearest
+    /// sub-cloud point's label.
+    pub fn labels_to_points(&self, layout: &Layout, units: &UnitPrediction) -> (Vec<u16>, Vec<f32>) {
+        match layout {
+            Layout::Range(image) => image.labels_to_points(&units.class, &units.score, self.card.vote),
+            Layout::Points(sub) => sub
+                .unit_of_point
+                .iter()
+                .map(|&u| (units.class[u as usize], units.score[u as usize]))
+                .unzip(),
         }
     }
 }

@@ -138,6 +138,31 @@ impl RangeView {
     }
 }
 
+/// One point's input features ([`INPUT_CHANNELS`]): range / 50 m, x and y /
+/// 50 m, z / 3 m (sensor-relative), the scaled intensity, the normal,
+/// curvature × 10, and 1 (a point is there).
+pub fn point_features(
+    relative: [f32; 3],
+    range: f32,
+    intensity: f32,
+    normal: [f32; 3],
+    curvature: f32,
+) -> [f32; INPUT_CHANNELS] {
+    let [x, y, z] = relative;
+    [
+        range / 50.0,
+        x / 50.0,
+        y / 50.0,
+        z / 3.0,
+        intensity,
+        normal[0],
+        normal[1],
+        normal[2],
+        curvature * 10.0,
+        1.0,
+    ]
+}
+
 /// A point's position relative to the sensor.
 fn sensor_relative(p: [f32; 3], origin: [f32; 3]) -> [f32; 3] {
     [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]]
@@ -165,8 +190,7 @@ impl RangeImage {
     }
 
     /// The network's input, channel-major (`[INPUT_CHANNELS, rows, cols]`):
-    /// range / 50 m, x and y / 50 m, z / 3 m, intensity, the normal, curvature
-    /// × 10, and 1 where a point is. Empty pixels are all zero.
+    /// each pixel's winner's [`point_features`]. Empty pixels are all zero.
     pub fn features(&self, points: &PointCloud, normals: Option<&[[f32; 3]]>, curvature: Option<&[f32]>) -> Vec<f32> {
         let plane = self.view.pixels();
         let mut out = vec![0f32; INPUT_CHANNELS * plane];
@@ -175,20 +199,13 @@ impl RangeImage {
                 continue;
             }
             let i = w as usize;
-            let [x, y, z] = sensor_relative(points.position(i), self.origin);
-            let normal = normals.map_or([0.0; 3], |n| n[i]);
-            let values = [
-                self.range_of_point[i] / 50.0,
-                x / 50.0,
-                y / 50.0,
-                z / 3.0,
+            let values = point_features(
+                sensor_relative(points.position(i), self.origin),
+                self.range_of_point[i],
                 points.intensity[i] * self.view.intensity_scale,
-                normal[0],
-                normal[1],
-                normal[2],
-                curvature.map_or(0.0, |c| c[i] * 10.0),
-                1.0,
-            ];
+                normals.map_or([0.0; 3], |n| n[i]),
+                curvature.map_or(0.0, |c| c[i]),
+            );
             for (c, v) in values.into_iter().enumerate() {
                 out[c * plane + p] = v;
             }

@@ -10,11 +10,14 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{activation, Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use super::backbone::{Layout, NetShape, Network};
 use super::dataset::{presence, FrontEnd, TrainingFrame};
 use super::detection::{self, detection_losses, DetectionTargets, PixelRays};
+use super::fg_net::FgNetConfig;
 use super::losses::{binary_cross_entropy, cross_entropy, js_divergence, one_hot, weighted_one_hot};
-use super::range_image::{RangeImage, RangeView, INPUT_CHANNELS, NONE};
-use super::range_net::{RangeNet, RangeNetConfig};
+use super::range_image::{RangeView, NONE};
+use super::range_net::RangeNetConfig;
+use super::sub_cloud::SubCloudSpec;
 use crate::frame::{Box3, ClassTable, PointCloud};
 use crate::rng::Rng;
 
@@ -146,6 +149,23 @@ pub struct TrainConfig {
     pub merge: bool,
     /// Segmentation alone, or with the detection head.
     pub task: Task,
+    /// The backbone: `range` (the range-view U-Net) or `fgnet` (the point network).
+    #[serde(default = "range_backbone")]
+    pub backbone: String,
+    /// The `fgnet` backbone's sub-cloud.
+    #[serde(default)]
+    pub points: SubCloudSpec,
+    /// FG-Conv residual blocks per level of the `fgnet` backbone.
+    #[serde(default = "one_block")]
+    pub blocks: usize,
+}
+
+fn one_block() -> usize {
+    1
+}
+
+fn range_backbone() -> String {
+    "range".into()
 }
 
 impl Default for TrainConfig {
@@ -167,17 +187,33 @@ impl Default for TrainConfig {
             view: RangeView::HDL64,
             merge: true,
             task: Task::Segment,
+            backbone: range_backbone(),
+            points: SubCloudSpec::default(),
+            blocks: one_block(),
         }
     }
 }
 
 impl TrainConfig {
     /// The network this config trains for `classes` network classes.
-    pub fn net(&self, classes: usize) -> RangeNetConfig {
-        RangeNetConfig {
-            widths: self.widths.clone(),
-            detection: self.task == Task::Detect,
-            ..RangeNetConfig::small(classes)
+    pub fn net(&self, classes: usize) -> crate::Result<NetShape> {
+        match self.backbone.as_str() {
+            "range" => Ok(NetShape::Range(RangeNetConfig {
+                widths: self.widths.clone(),
+                detection: self.task == Task::Detect,
+                ..RangeNetConfig::small(classes)
+            })),
+            "fgnet" if self.task == Task::Detect => Err(crate::Error::msg(
+                "the detection head is built for the range backbone only: --task detect needs --backbone range",
+            )),
+            "fgnet" => Ok(NetShape::Points(FgNetConfig {
+                widths: self.widths.clone(),
+                blocks: self.blocks,
+                ..FgNetConfig::small(classes, self.points)
+            })),
+            other => Err(crate::Error::msg(format!(
+                "unknown backbone '{other}' (range or fgnet)"
+            ))),
         }
     }
 
@@ -236,13 +272,13 @@ pub struct Trainer {
     /// The settings.
     pub config: TrainConfig,
     /// The network (on an autodiff device).
-    pub net: RangeNet,
+    pub net: Network,
     device: Device,
     inference: Device,
     classes: usize,
     /// Thing classes by class id.
     things: Vec<bool>,
-    shape: RangeNetConfig,
+    shape: NetShape,
     optimiser: burn::optim::ModuleOptimizer,
     rng: Rng,
     steps: usize,
@@ -250,13 +286,14 @@ pub struct Trainer {
 }
 
 impl Trainer {
-    /// A fresh network for `classes` on `device` (a plain device; autodiff is added here).
-    pub fn new(config: TrainConfig, classes: &ClassTable, device: &Device) -> Self {
+    /// A fresh network for `classes` on `device` (a plain device; autodiff
+    /// is added here); an error for a backbone the config cannot build.
+    pub fn new(config: TrainConfig, classes: &ClassTable, device: &Device) -> crate::Result<Self> {
         device.seed(config.seed);
         let train_device = device.clone().autodiff();
-        let shape = config.net(classes.len() - 1);
+        let shape = config.net(classes.len() - 1)?;
         let net = shape.init(&train_device);
-        Self {
+        Ok(Self {
             rng: Rng::new(config.seed, 0x7ea1),
             config,
             net,
@@ -268,7 +305,7 @@ impl Trainer {
             optimiser: AdamConfig::new().init(),
             steps: 0,
             class_weight: vec![1.0; classes.len() - 1],
-        }
+        })
     }
 
     /// Weigh the classes by how often the training targets of `frames` hold
@@ -302,35 +339,44 @@ impl Trainer {
     }
 
     /// The network's shape.
-    pub fn net_config(&self) -> RangeNetConfig {
+    pub fn net_config(&self) -> NetShape {
         self.shape.clone()
     }
 
     /// Start from a trained model's weights (`weights`, a network of `shape`)
     /// instead of fresh ones; a run with `--task detect` adds a fresh detection
     /// head where the model has none.
-    pub fn start_from(&mut self, shape: &RangeNetConfig, weights: &std::path::Path) -> crate::Result<()> {
-        if shape.classes != self.classes {
+    pub fn start_from(&mut self, shape: &NetShape, weights: &std::path::Path) -> crate::Result<()> {
+        if shape.classes() != self.classes {
             return Err(crate::Error::msg(format!(
                 "{}: a network of {} classes, this class table has {}",
                 weights.display(),
-                shape.classes,
+                shape.classes(),
                 self.classes
+            )));
+        }
+        if shape.backbone() != self.shape.backbone() {
+            return Err(crate::Error::msg(format!(
+                "{}: a '{}' network, this run trains '{}'",
+                weights.display(),
+                shape.backbone(),
+                self.shape.backbone()
             )));
         }
         let base = shape
             .init(&self.device)
-            .try_load_file(weights)
-            .map_err(|e| crate::Error::msg(format!("{}: cannot load the weights: {e:?}", weights.display())))?;
+            .load_weights(weights)
+            .map_err(|e| crate::Error::msg(format!("{}: cannot load the weights: {e}", weights.display())))?;
         let detect = self.config.task == Task::Detect;
-        self.net = if detect {
-            base.with_detection_head(&self.device)
-        } else {
-            base
-        };
-        self.shape = RangeNetConfig {
-            detection: detect || shape.detection,
-            ..shape.clone()
+        (self.net, self.shape) = match (base, shape) {
+            (Network::Range(net), NetShape::Range(range)) if detect => (
+                Network::Range(net.with_detection_head(&self.device)),
+                NetShape::Range(RangeNetConfig {
+                    detection: true,
+                    ..range.clone()
+                }),
+            ),
+            (net, shape) => (net, shape.clone()),
         };
         Ok(())
     }
@@ -382,40 +428,36 @@ impl Trainer {
     }
 
     /// The weighted loss of `net` on `frame` and a fresh augmented copy (for tests and probes).
-    pub fn loss_of(&mut self, net: &RangeNet, frame: &TrainingFrame) -> Tensor<1> {
+    pub fn loss_of(&mut self, net: &Network, frame: &TrainingFrame) -> Tensor<1> {
         let (total, _) = self.losses(net, frame);
         total.unwrap_or_else(|| Tensor::zeros([1], &self.device))
     }
 
     /// Every switched-on loss of `net` on `frame` and its augmented copy: the
     /// weighted sum (`None` when none applies) and each value.
-    fn losses(&mut self, net: &RangeNet, frame: &TrainingFrame) -> (Option<Tensor<1>>, StepLosses) {
+    fn losses(&mut self, net: &Network, frame: &TrainingFrame) -> (Option<Tensor<1>>, StepLosses) {
         let w = self.config.weights;
-        let (view, c) = (frame.image.view, self.classes);
-        let plane = view.pixels();
+        let c = self.classes;
+        let plane = frame.layout.units();
         let copy = augmented(frame, self.config.augment, &mut self.rng);
-        let copy_image = view.project(&copy.points, copy.sensor_origin);
-        let copy_features = copy_image.features(&copy.points, Some(&copy.normals), Some(&copy.curvature));
-        let mut input = frame.features.clone();
-        input.extend_from_slice(&copy_features);
-        let input = Tensor::from_data(
-            TensorData::new(input, [2, INPUT_CHANNELS, view.rows, view.cols]),
-            &self.device,
+        let copy_layout = frame.layout.same_for(&copy.points, copy.sensor_origin);
+        let copy_features = copy_layout.features(&copy.points, Some(&copy.normals), Some(&copy.curvature));
+        let reconstruct = w.rec > 0.0 || w.wsl > 0.0;
+        let (out, copy_out) = net.forward_pair(
+            &frame.layout.input(frame.features.clone(), &self.device),
+            &copy_layout.input(copy_features, &self.device),
+            reconstruct,
         );
-        let reconstruct = usize::from(w.rec > 0.0 || w.wsl > 0.0);
-        let out = net.forward(input, reconstruct);
-        let detection = out.detection.clone();
-        let logits = out.logits.reshape([2, c, plane]);
-        let p_out = logits.clone().narrow(0, 0, 1).reshape([c, plane]);
+        let p_out = out.logits.clone();
         let mut terms: Vec<(f32, Tensor<1>, LossSlot)> = Vec::new();
 
         // L_Att: the clicks (or, fully supervised, every truth label) on P_out.
         let supervised: Vec<Option<usize>> = if self.config.full {
             let truth = frame.truth.as_deref().unwrap_or(&[]);
-            target_per_pixel(&frame.image, truth)
+            target_per_unit(&frame.layout, truth)
         } else {
             let mut t = vec![None; plane];
-            for (p, class) in frame.weak_pixels() {
+            for (p, class) in frame.weak_units() {
                 t[p] = (class > 0).then(|| class as usize - 1);
             }
             t
@@ -425,14 +467,14 @@ impl Trainer {
             terms.push((w.att, cross_entropy(p_out.clone(), target), |l| &mut l.terms.att));
         }
         let occupied: Vec<f32> = frame
-            .image
-            .winner
+            .layout
+            .winner()
             .iter()
             .map(|&v| f32::from(u8::from(v != NONE)))
             .collect();
-        if let Some(rec) = out.reconstructed.map(|r| r.reshape([c, plane])) {
+        if let Some(rec) = out.reconstructed {
             if w.wsl > 0.0 && !self.config.full {
-                let pseudo = target_per_pixel(&frame.image, &frame.pseudo_labels());
+                let pseudo = target_per_unit(&frame.layout, &frame.pseudo_labels());
                 let target = weighted_one_hot(&self.class_weight, &pseudo, &self.device);
                 terms.push((w.wsl, cross_entropy(rec.clone(), target), |l| &mut l.terms.wsl));
             }
@@ -442,13 +484,12 @@ impl Trainer {
             }
         }
         if w.aug > 0.0 {
-            let (here, there) = common_pixels(&frame.image, &copy_image, &copy.source);
+            let (here, there) = common_units(&frame.layout, &copy_layout, &copy.source);
             if !here.is_empty() {
                 let m = here.len();
                 let index = |v: Vec<i64>| Tensor::from_data(TensorData::new(v, [m]), &self.device);
-                let p_copy = logits.clone().narrow(0, 1, 1).reshape([c, plane]);
                 let a = p_out.clone().select(1, index(here));
-                let b = p_copy.select(1, index(there));
+                let b = copy_out.logits.select(1, index(there));
                 let ones = Tensor::ones([m], &self.device);
                 terms.push((w.aug, js_divergence(a, b, ones), |l| &mut l.terms.aug));
             }
@@ -462,22 +503,21 @@ impl Trainer {
             let mut both = present.clone();
             both.extend_from_slice(&present);
             let target = Tensor::from_data(TensorData::new(both, [2, c]), &self.device);
-            terms.push((w.cls, binary_cross_entropy(out.presence, target), |l| &mut l.terms.cls));
+            let presence = Tensor::cat(vec![out.presence.clone(), copy_out.presence], 0);
+            terms.push((w.cls, binary_cross_entropy(presence, target), |l| &mut l.terms.cls));
         }
         if w.clus > 0.0 && !self.config.full {
             if let Some((averaging, labels)) = labelled_segment_means(frame) {
                 let l = labels.len();
                 let averaging = Tensor::from_data(TensorData::new(averaging, [plane, l]), &self.device);
-                let embedding = out.embedding.narrow(0, 0, 1);
-                let e = embedding.dims()[1];
-                let means = embedding.reshape([e, plane]).matmul(averaging).swap_dims(0, 1); // [l, e]
+                let means = out.embedding.clone().matmul(averaging).swap_dims(0, 1); // [l, e]
                 let cluster_logits = net.cluster_logits(means).swap_dims(0, 1); // [c, l]
                 let target = one_hot(c, &labels.iter().map(|&k| Some(k)).collect::<Vec<_>>(), &self.device);
                 terms.push((w.clus, cross_entropy(cluster_logits, target), |l| &mut l.terms.clus));
             }
         }
 
-        if let (Some(detection), Task::Detect) = (detection, self.config.task) {
+        if let (Some(detection), Some(image), Task::Detect) = (out.detection, frame.layout.image(), self.config.task) {
             // Borrow the truth; only the pseudo labels have to be derived.
             let pseudo;
             let (objects, labels): (_, &[u16]) = if self.config.full {
@@ -487,15 +527,15 @@ impl Trainer {
                 (frame.pseudo_objects.as_ref(), &pseudo)
             };
             if let Some(objects) = objects.filter(|_| w.det > 0.0 || w.dice > 0.0) {
-                let rays = PixelRays::of(&frame.image, &frame.points);
+                let rays = PixelRays::of(image, &frame.points);
                 let things = &self.things;
                 let background = |i: usize| {
                     labels
                         .get(i)
                         .is_some_and(|&l| l > 0 && !things.get(l as usize).copied().unwrap_or(false))
                 };
-                let targets = DetectionTargets::new(&frame.image, &rays, &objects.instance, &objects.boxes, background);
-                let head = detection.narrow(0, 0, 1).reshape([detection::CHANNELS, plane]);
+                let targets = DetectionTargets::new(image, &rays, &objects.instance, &objects.boxes, background);
+                let head = detection.reshape([detection::CHANNELS, plane]);
                 let (det, dice) = detection_losses(head, &targets, &rays, &self.device);
                 if w.det > 0.0 {
                     terms.push((w.det, det, |l| &mut l.terms.det));
@@ -529,20 +569,17 @@ impl Trainer {
 /// Class distribution of each expansion cluster of `frame` from the cluster
 /// head on the cluster's mean embedding (uniform for clusters no pixel shows):
 /// what M_seg reads when the merge grows the segments again.
-pub fn cluster_distributions(net: &RangeNet, device: &Device, frame: &TrainingFrame) -> Vec<Vec<f32>> {
-    let view = frame.image.view;
-    let plane = view.pixels();
-    let input = Tensor::from_data(
-        TensorData::new(frame.features.clone(), [1, INPUT_CHANNELS, view.rows, view.cols]),
-        device,
-    );
-    let embedding = net.forward(input, 0).embedding;
-    let e = embedding.dims()[1];
+pub fn cluster_distributions(net: &Network, device: &Device, frame: &TrainingFrame) -> Vec<Vec<f32>> {
+    let plane = frame.layout.units();
+    let embedding = net
+        .forward(&frame.layout.input(frame.features.clone(), device), false)
+        .embedding;
+    let e = embedding.dims()[0];
     let values: Vec<f32> = embedding.into_data().try_into_vec::<f32>().expect("float embeddings");
     let clusters = frame.merge.stats.len();
     let mut sums = vec![0f32; clusters * e];
     let mut counts = vec![0u32; clusters];
-    for (p, &w) in frame.image.winner.iter().enumerate() {
+    for (p, &w) in frame.layout.winner().iter().enumerate() {
         if w == NONE {
             continue;
         }
@@ -634,10 +671,10 @@ pub fn pseudo_box_quality(frames: &[TrainingFrame]) -> Option<PseudoBoxQuality> 
     any.then_some(q)
 }
 
-/// Network class of each pixel from per-point labels (`None` for 0 and empty pixels).
-fn target_per_pixel(image: &RangeImage, labels: &[u16]) -> Vec<Option<usize>> {
-    image
-        .winner
+/// Network class of each unit from per-point labels (`None` for 0 and empty pixels).
+fn target_per_unit(layout: &Layout, labels: &[u16]) -> Vec<Option<usize>> {
+    layout
+        .winner()
         .iter()
         .map(|&w| {
             let l = *labels.get(w as usize)?;
@@ -674,7 +711,7 @@ fn augmented(frame: &TrainingFrame, augment: Augment, rng: &mut Rng) -> Copy {
         curvature: Vec::with_capacity(p.len()),
         source: Vec::with_capacity(p.len()),
         sensor_origin: {
-            let o = rotation * nalgebra::Vector3::from(frame.image.origin).component_mul(&mirror) * scale;
+            let o = rotation * nalgebra::Vector3::from(frame.layout.origin()).component_mul(&mirror) * scale;
             [o.x, o.y, o.z]
         },
     };
@@ -697,17 +734,16 @@ fn augmented(frame: &TrainingFrame, augment: Augment, rng: &mut Rng) -> Copy {
     out
 }
 
-/// Pixels of the frame and of its copy shown by the same point: `(frame pixels, copy pixels)`.
-fn common_pixels(image: &RangeImage, copy: &RangeImage, source: &[u32]) -> (Vec<i64>, Vec<i64>) {
+/// Units of the frame and of its copy that show the same point (see
+/// [`Layout::unit_showing`]): `(frame units, copy units)`.
+fn common_units(layout: &Layout, copy: &Layout, source: &[u32]) -> (Vec<i64>, Vec<i64>) {
     let mut here = Vec::new();
     let mut there = Vec::new();
-    for (q, &w) in copy.winner.iter().enumerate() {
+    for (q, &w) in copy.winner().iter().enumerate() {
         if w == NONE {
             continue;
         }
-        let original = source[w as usize] as usize;
-        let p = image.pixel_of_point[original];
-        if p != NONE && image.winner[p as usize] as usize == original {
+        if let Some(p) = layout.unit_showing(source[w as usize] as usize) {
             here.push(p as i64);
             there.push(q as i64);
         }
@@ -738,12 +774,12 @@ fn labelled_segment_means(frame: &TrainingFrame) -> Option<(Vec<f32>, Vec<usize>
     if classes.is_empty() {
         return None;
     }
-    let plane = frame.image.view.pixels();
+    let plane = frame.layout.units();
     let l = classes.len();
     let mut averaging = vec![0f32; plane * l];
     let mut counts = vec![0u32; l];
     let mut member = vec![usize::MAX; plane];
-    for (p, &w) in frame.image.winner.iter().enumerate() {
+    for (p, &w) in frame.layout.winner().iter().enumerate() {
         if w == NONE {
             continue;
         }
@@ -777,15 +813,17 @@ mod tests {
 
     /// A road grid with a car-like wall on it: 441 + 63 points, 4 clicks, full truth.
     fn tiny_frame() -> TrainingFrame {
-        tiny_frame_for(&tiny_front())
+        tiny_frame_for(&tiny_front(&tiny_config()))
     }
 
     /// The tiny frame, its pseudo labels boxed for the detection head.
     fn tiny_detect_frame() -> TrainingFrame {
-        tiny_frame_for(&FrontEnd {
-            detect: Some(crate::detect::DetectConfig::default()),
-            ..tiny_front()
-        })
+        tiny_frame_for(&tiny_front(&tiny_detect_config()))
+    }
+
+    /// The tiny frame as the `fgnet` backbone's sub-cloud.
+    fn tiny_points_frame() -> TrainingFrame {
+        tiny_frame_for(&tiny_front(&tiny_points_config()))
     }
 
     fn tiny_frame_for(front: &FrontEnd) -> TrainingFrame {
@@ -814,7 +852,8 @@ mod tests {
         TrainingFrame::prepare(frame, front, "tiny".into()).unwrap()
     }
 
-    fn tiny_front() -> FrontEnd {
+    /// An 8 × 32 image, the network of `config`, boxes for `--task detect`.
+    fn tiny_front(config: &TrainConfig) -> FrontEnd {
         FrontEnd {
             view: RangeView {
                 rows: 8,
@@ -823,6 +862,8 @@ mod tests {
                 fov_down_deg: -40.0,
                 ..RangeView::HDL64
             },
+            net: config.net(classes().len() - 1).unwrap(),
+            detect: (config.task == Task::Detect).then(crate::detect::DetectConfig::default),
             ..FrontEnd::default()
         }
     }
@@ -832,6 +873,15 @@ mod tests {
             widths: vec![4, 8],
             epochs: 1,
             ..TrainConfig::default()
+        }
+    }
+
+    /// The `fgnet` backbone, two levels of 8 and 16 channels.
+    fn tiny_points_config() -> TrainConfig {
+        TrainConfig {
+            backbone: "fgnet".into(),
+            widths: vec![8, 16],
+            ..tiny_config()
         }
     }
 
@@ -867,11 +917,32 @@ mod tests {
     }
 
     #[test]
-    fn every_point_lands_in_the_image_and_the_clicks_in_pixels() {
-        let frame = tiny_frame();
-        assert!(frame.image.pixel_of_point.iter().all(|&p| p != NONE));
-        assert_eq!(frame.weak_pixels().len(), 4);
-        assert!(frame.pseudo_labels().iter().filter(|&&l| l > 0).count() >= 4);
+    fn every_point_lands_in_a_unit_and_the_clicks_in_units_of_either_backbone() {
+        for frame in [tiny_frame(), tiny_points_frame()] {
+            assert!(frame.layout.unit_of_point().iter().all(|&p| p != NONE));
+            assert_eq!(frame.weak_units().len(), 4);
+            assert!(frame.pseudo_labels().iter().filter(|&&l| l > 0).count() >= 4);
+        }
+        // The road's 0.5 m grid keeps all its 441 points in 0.25 m voxels; the wall's 63 points
+        // (0.25 × 0.2 m apart) share theirs.
+        let frame = tiny_points_frame();
+        assert!((441..504).contains(&frame.layout.units()), "{}", frame.layout.units());
+        assert_eq!(
+            frame.features.len(),
+            frame.layout.units() * super::super::range_image::INPUT_CHANNELS
+        );
+    }
+
+    #[test]
+    fn the_point_backbone_refuses_the_detection_head() {
+        let config = TrainConfig {
+            task: Task::Detect,
+            ..tiny_points_config()
+        };
+        let e = Trainer::new(config, &classes(), &Device::flex())
+            .err()
+            .expect("refused");
+        assert!(e.to_string().contains("--backbone range"), "{e}");
     }
 
     fn tiny_detect_config() -> TrainConfig {
@@ -927,42 +998,58 @@ mod tests {
     #[test]
     fn gradients_reach_every_head_and_layer() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
-        let frame = tiny_detect_frame();
         let device = Device::flex();
-        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &device);
-        // Build the same loss as a step, but keep the gradients to look at them.
-        let before = trainer.net.clone();
-        let losses = trainer.step(&frame, 1e-3);
-        assert!(losses.terms.named().iter().all(|(_, v)| *v > 0.0), "{losses:?}");
-        let total = trainer.loss_of(&before, &frame);
-        let grads = total.backward();
-        let mut check = GradientCheck {
-            grads: &grads,
-            path: Vec::new(),
-            missing: Vec::new(),
-            seen: 0,
-        };
-        before.visit(&mut check);
-        assert!(check.seen > 20, "{} parameters", check.seen);
-        assert!(check.missing.is_empty(), "no gradient reaches {:?}", check.missing);
+        // The range net with its detection head (all eight losses); the point net (the six).
+        for (config, frame, losses_on) in [
+            (tiny_detect_config(), tiny_detect_frame(), 8),
+            (tiny_points_config(), tiny_points_frame(), 6),
+        ] {
+            let backbone = config.backbone.clone();
+            let mut trainer = Trainer::new(config, &classes(), &device).unwrap();
+            // Build the same loss as a step, but keep the gradients to look at them.
+            let before = trainer.net.clone();
+            let losses = trainer.step(&frame, 1e-3);
+            let on = losses.terms.named().iter().filter(|(_, v)| *v > 0.0).count();
+            assert_eq!(on, losses_on, "{backbone}: {losses:?}");
+            let total = trainer.loss_of(&before, &frame);
+            let grads = total.backward();
+            let mut check = GradientCheck {
+                grads: &grads,
+                path: Vec::new(),
+                missing: Vec::new(),
+                seen: 0,
+            };
+            before.visit(&mut check);
+            assert!(check.seen > 20, "{backbone}: {} parameters", check.seen);
+            assert!(
+                check.missing.is_empty(),
+                "{backbone}: no gradient reaches {:?}",
+                check.missing
+            );
+        }
     }
 
     #[test]
     fn a_few_steps_on_a_tiny_scene_reduce_the_loss() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
-        let frame = tiny_frame();
-        let mut trainer = Trainer::new(tiny_config(), &classes(), &Device::flex());
-        let totals: Vec<f32> = (0..40).map(|_| trainer.step(&frame, 1e-2).total).collect();
-        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
-        let (first, last) = (mean(&totals[..5]), mean(&totals[35..]));
-        assert!(last < 0.7 * first, "loss {first} → {last}: {totals:?}");
+        for (config, frame) in [
+            (tiny_config(), tiny_frame()),
+            (tiny_points_config(), tiny_points_frame()),
+        ] {
+            let backbone = config.backbone.clone();
+            let mut trainer = Trainer::new(config, &classes(), &Device::flex()).unwrap();
+            let totals: Vec<f32> = (0..40).map(|_| trainer.step(&frame, 1e-2).total).collect();
+            let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+            let (first, last) = (mean(&totals[..5]), mean(&totals[35..]));
+            assert!(last < 0.7 * first, "{backbone}: loss {first} → {last}: {totals:?}");
+        }
     }
 
     #[test]
     fn a_few_steps_on_a_tiny_scene_reduce_the_detection_losses() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
         let frame = tiny_detect_frame();
-        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &Device::flex());
+        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &Device::flex()).unwrap();
         let head: Vec<f32> = (0..40)
             .map(|_| {
                 let l = trainer.step(&frame, 1e-2);
@@ -979,12 +1066,12 @@ mod tests {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
         use crate::learn::model::{ModelCard, SegmentModel};
         let frame = tiny_detect_frame();
-        let mut seg = Trainer::new(tiny_config(), &classes(), &Device::flex());
+        let mut seg = Trainer::new(tiny_config(), &classes(), &Device::flex()).unwrap();
         seg.step(&frame, 1e-2);
         let dir = tempfile::tempdir().unwrap();
-        let card = ModelCard::range(
+        let card = ModelCard::new(
             seg.net_config(),
-            frame.image.view,
+            tiny_front(&tiny_config()).view,
             &classes(),
             serde_json::json!({}),
             vec![],
@@ -997,10 +1084,10 @@ mod tests {
         }
         .save(dir.path())
         .unwrap();
-        let mut det = Trainer::new(tiny_detect_config(), &classes(), &Device::flex());
+        let mut det = Trainer::new(tiny_detect_config(), &classes(), &Device::flex()).unwrap();
         det.start_from(&card.net, &crate::learn::model::weights_path(dir.path()))
             .unwrap();
-        assert!(det.net_config().detection && !card.net.detection);
+        assert!(det.net_config().detection() && !card.net.detection());
         // The segmentation weights carried over: the same cluster head output as the source run.
         assert_eq!(det.cluster_distributions(&frame), seg.cluster_distributions(&frame));
         let l = det.step(&frame, 1e-3);
@@ -1010,32 +1097,38 @@ mod tests {
     #[test]
     fn training_is_reproducible_for_a_seed() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
-        let frame = tiny_frame();
-        let run = |seed| {
-            let mut trainer = Trainer::new(TrainConfig { seed, ..tiny_config() }, &classes(), &Device::flex());
-            let losses: Vec<f32> = (0..3).map(|_| trainer.step(&frame, 1e-3).total).collect();
-            let probe = trainer.cluster_distributions(&frame);
-            (losses, probe)
-        };
-        let (a, b, c) = (run(7), run(7), run(8));
-        assert_eq!(a, b);
-        assert_ne!(a.0, c.0);
+        for (config, frame) in [
+            (tiny_config(), tiny_frame()),
+            (tiny_points_config(), tiny_points_frame()),
+        ] {
+            let run = |seed| {
+                let config = TrainConfig { seed, ..config.clone() };
+                let mut trainer = Trainer::new(config, &classes(), &Device::flex()).unwrap();
+                let losses: Vec<f32> = (0..3).map(|_| trainer.step(&frame, 1e-3).total).collect();
+                let probe = trainer.cluster_distributions(&frame);
+                (losses, probe)
+            };
+            let (a, b, c) = (run(7), run(7), run(8));
+            assert_eq!(a, b, "{}", config.backbone);
+            assert_ne!(a.0, c.0, "{}", config.backbone);
+        }
     }
 
     #[test]
-    fn a_checkpoint_saves_and_loads_to_identical_outputs() {
+    fn a_point_checkpoint_saves_and_loads_to_identical_labels_of_every_point() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
         use crate::learn::model::{ModelCard, SegmentModel};
-        let frame = tiny_detect_frame();
-        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &Device::flex());
+        let frame = tiny_points_frame();
+        let config = tiny_points_config();
+        let mut trainer = Trainer::new(config.clone(), &classes(), &Device::flex()).unwrap();
         for _ in 0..3 {
             trainer.step(&frame, 1e-2);
         }
         let table = classes();
         let model = SegmentModel {
-            card: ModelCard::range(
+            card: ModelCard::new(
                 trainer.net_config(),
-                frame.image.view,
+                tiny_front(&config).view,
                 &table,
                 serde_json::to_value(&trainer.config).unwrap(),
                 vec!["tiny".into()],
@@ -1048,7 +1141,62 @@ mod tests {
         model.save(dir.path()).unwrap();
         let loaded = SegmentModel::load(dir.path(), &Device::flex(), &table).unwrap();
         assert_eq!(loaded.card, model.card);
-        let origin = frame.image.origin;
+        assert_eq!(loaded.card.backbone, "fgnet");
+        // The direct path is the range net's; a point model stays in burn.
+        let loaded = loaded.with_direct_inference();
+        assert!(loaded.packed.is_none());
+        let predict = |m: &SegmentModel| {
+            m.predict(
+                &frame.points,
+                frame.layout.origin(),
+                Some(&frame.normals),
+                Some(&frame.curvature),
+                &table.things(),
+            )
+        };
+        let (a, b) = (predict(&model), predict(&loaded));
+        assert_eq!(a, b);
+        assert!(a.semantic.iter().all(|&c| c > 0));
+        assert_eq!(a.semantic.len(), frame.points.len());
+        assert!(a.votes.is_none());
+        // Each point carries its nearest sub-cloud point's label: the wall's points that share
+        // a voxel share a label.
+        let Layout::Points(sub) = &frame.layout else {
+            panic!("a sub-cloud")
+        };
+        for (i, &u) in sub.unit_of_point.iter().enumerate() {
+            let w = sub.winner[u as usize] as usize;
+            assert_eq!(a.semantic[i], a.semantic[w], "point {i} and its unit's point {w}");
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_saves_and_loads_to_identical_outputs() {
+        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+        use crate::learn::model::{ModelCard, SegmentModel};
+        let frame = tiny_detect_frame();
+        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &Device::flex()).unwrap();
+        for _ in 0..3 {
+            trainer.step(&frame, 1e-2);
+        }
+        let table = classes();
+        let model = SegmentModel {
+            card: ModelCard::new(
+                trainer.net_config(),
+                tiny_front(&tiny_detect_config()).view,
+                &table,
+                serde_json::to_value(&trainer.config).unwrap(),
+                vec!["tiny".into()],
+            ),
+            net: trainer.net.valid(),
+            device: Device::flex(),
+            packed: None,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        model.save(dir.path()).unwrap();
+        let loaded = SegmentModel::load(dir.path(), &Device::flex(), &table).unwrap();
+        assert_eq!(loaded.card, model.card);
+        let origin = frame.layout.origin();
         let things = table.things();
         let predict = |m: &SegmentModel| {
             m.predict(
