@@ -40,22 +40,29 @@ fn replay(sets: &[String]) -> lidarflow::Result<lidarflow::RunReport> {
     file.build(&BuildContext::default())?.run(&Default::default())
 }
 
-#[test]
-fn the_shipped_model_labels_every_point_of_a_held_out_drive_far_above_its_clicks() {
+/// The first 3 frames of held-out seed 7 (20 clicks each; the shipped models trained on seeds
+/// 300-315) through `replay.toml` with `sets` besides the paths, evaluated against the truth.
+fn held_out_replay_evaluated(sets: &[String]) -> lidarflow::eval::Report {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("drive.mcap");
     let out = dir.path().join("labels.mcap");
-    // Seed 7: the shipped model trained on seeds 300-315.
     drive_log(&log, 7, 3, 20);
-    let report = replay(&[
+    let mut all = vec![
         format!("source.path={}", log.display()),
         format!("sink.path={}", out.display()),
         format!("rerun.save={}", dir.path().join("r.rrd").display()),
-    ])
-    .unwrap();
+    ];
+    all.extend_from_slice(sets);
+    let report = replay(&all).unwrap();
     assert!(report.error.is_none(), "{:?}", report.error);
     let eval = evaluate_logs(&out, &log, "/lidarflow/labels", &ClassTable::default()).unwrap();
     assert_eq!(eval.frames.paired, 3);
+    eval
+}
+
+#[test]
+fn the_shipped_model_labels_every_point_of_a_held_out_drive_far_above_its_clicks() {
+    let eval = held_out_replay_evaluated(&[]);
     // Every point gets a class (the merge alone labels about half of them from 20 clicks).
     assert!(eval.pseudo_labels.coverage > 0.999, "{:?}", eval.pseudo_labels);
     assert!(eval.semantic.accuracy > 0.8, "accuracy {}", eval.semantic.accuracy);
@@ -318,22 +325,9 @@ fn learned_boxes_from_a_model_without_the_detection_head_say_how_to_get_one() {
 
 #[test]
 fn the_shipped_point_backbone_model_labels_every_point_of_a_held_out_drive() {
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("drive.mcap");
-    let out = dir.path().join("labels.mcap");
-    // Seed 7: models/sim-fgnet-20 trained on seeds 300-315. The pipelines' default backend
-    // (`direct`) runs the point net on Flex.
-    drive_log(&log, 7, 3, 20);
-    let report = replay(&[
-        format!("source.path={}", log.display()),
-        format!("sink.path={}", out.display()),
-        format!("rerun.save={}", dir.path().join("r.rrd").display()),
-        format!("segment.model={}", root().join("models/sim-fgnet-20").display()),
-    ])
-    .unwrap();
-    assert!(report.error.is_none(), "{:?}", report.error);
-    let eval = evaluate_logs(&out, &log, "/lidarflow/labels", &ClassTable::default()).unwrap();
-    assert_eq!(eval.frames.paired, 3);
+    // The pipelines' default backend (`direct`) runs the point net on Flex.
+    let model = root().join("models/sim-fgnet-20");
+    let eval = held_out_replay_evaluated(&[format!("segment.model={}", model.display())]);
     assert!(eval.pseudo_labels.coverage > 0.999, "{:?}", eval.pseudo_labels);
     let unlabelled: u64 = eval.semantic.confusion.iter().map(|row| row[0]).sum();
     assert_eq!(unlabelled, 0, "every point carries its nearest sub-cloud point's class");

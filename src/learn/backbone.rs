@@ -253,16 +253,7 @@ impl Network {
                     detection: out.detection,
                 }
             }
-            (Self::Points(net), NetInput::Points(points)) => {
-                let out = net.forward(points, reconstruct);
-                UnitOutput {
-                    logits: out.logits,
-                    reconstructed: out.reconstructed,
-                    embedding: out.embedding,
-                    presence: out.presence,
-                    detection: None,
-                }
-            }
+            (Self::Points(net), NetInput::Points(points)) => net.forward(points, reconstruct),
             _ => panic!("a network fed another backbone's input"),
         }
     }

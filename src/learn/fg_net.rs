@@ -19,6 +19,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{activation, Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use super::backbone::UnitOutput;
 use super::range_image::INPUT_CHANNELS;
 use super::sub_cloud::{SubCloud, SubCloudSpec};
 
@@ -212,22 +213,10 @@ impl FgInput {
     }
 }
 
-/// What one forward pass gives, unit-major heads turned channel-major.
-#[derive(Debug, Clone)]
-pub struct FgOutput {
-    /// P_out: `[classes, points]`.
-    pub logits: Tensor<2>,
-    /// P'_out `[classes, points]`, when asked for.
-    pub reconstructed: Option<Tensor<2>>,
-    /// Per-point embeddings of P_out `[widths[0], points]`.
-    pub embedding: Tensor<2>,
-    /// Scene class-presence logits `[1, classes]`.
-    pub presence: Tensor<2>,
-}
-
 impl FgNet {
-    /// Forward one cloud; P'_out too when `reconstruct`.
-    pub fn forward(&self, input: &FgInput, reconstruct: bool) -> FgOutput {
+    /// Forward one cloud; P'_out too when `reconstruct`. The heads come
+    /// channel-major, as the trainer reads every backbone's.
+    pub fn forward(&self, input: &FgInput, reconstruct: bool) -> UnitOutput {
         let levels = input.levels.len();
         let per_level = self.blocks.len() / levels.max(1);
         let mut x = activation::relu(self.stem.forward(input.features.clone()));
@@ -280,11 +269,12 @@ impl FgNet {
         } else {
             (logits, None)
         };
-        FgOutput {
+        UnitOutput {
             logits: logits.swap_dims(0, 1),
             reconstructed,
             embedding: x.narrow(0, 0, n).swap_dims(0, 1),
             presence,
+            detection: None,
         }
     }
 

@@ -1114,15 +1114,17 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_point_checkpoint_saves_and_loads_to_identical_labels_of_every_point() {
-        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+    /// Three steps of `config` on `frame`; the network as a model, and that model saved to `dir`
+    /// and loaded again (with the same card).
+    fn trained_saved_loaded(
+        config: TrainConfig,
+        frame: &TrainingFrame,
+        dir: &std::path::Path,
+    ) -> (crate::learn::SegmentModel, crate::learn::SegmentModel) {
         use crate::learn::model::{ModelCard, SegmentModel};
-        let frame = tiny_points_frame();
-        let config = tiny_points_config();
         let mut trainer = Trainer::new(config.clone(), &classes(), &Device::flex()).unwrap();
         for _ in 0..3 {
-            trainer.step(&frame, 1e-2);
+            trainer.step(frame, 1e-2);
         }
         let table = classes();
         let model = SegmentModel {
@@ -1137,24 +1139,34 @@ mod tests {
             device: Device::flex(),
             packed: None,
         };
-        let dir = tempfile::tempdir().unwrap();
-        model.save(dir.path()).unwrap();
-        let loaded = SegmentModel::load(dir.path(), &Device::flex(), &table).unwrap();
+        model.save(dir).unwrap();
+        let loaded = SegmentModel::load(dir, &Device::flex(), &table).unwrap();
         assert_eq!(loaded.card, model.card);
+        (model, loaded)
+    }
+
+    /// What `model` predicts for every point of `frame`, asked for the thing classes.
+    fn predicted(model: &crate::learn::SegmentModel, frame: &TrainingFrame) -> crate::learn::Prediction {
+        model.predict(
+            &frame.points,
+            frame.layout.origin(),
+            Some(&frame.normals),
+            Some(&frame.curvature),
+            &classes().things(),
+        )
+    }
+
+    #[test]
+    fn a_point_checkpoint_saves_and_loads_to_identical_labels_of_every_point() {
+        let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
+        let frame = tiny_points_frame();
+        let dir = tempfile::tempdir().unwrap();
+        let (model, loaded) = trained_saved_loaded(tiny_points_config(), &frame, dir.path());
         assert_eq!(loaded.card.backbone, "fgnet");
         // The direct path is the range net's; a point model stays in burn.
         let loaded = loaded.with_direct_inference();
         assert!(loaded.packed.is_none());
-        let predict = |m: &SegmentModel| {
-            m.predict(
-                &frame.points,
-                frame.layout.origin(),
-                Some(&frame.normals),
-                Some(&frame.curvature),
-                &table.things(),
-            )
-        };
-        let (a, b) = (predict(&model), predict(&loaded));
+        let (a, b) = (predicted(&model, &frame), predicted(&loaded, &frame));
         assert_eq!(a, b);
         assert!(a.semantic.iter().all(|&c| c > 0));
         assert_eq!(a.semantic.len(), frame.points.len());
@@ -1173,48 +1185,17 @@ mod tests {
     #[test]
     fn a_checkpoint_saves_and_loads_to_identical_outputs() {
         let _one = ONE_TRAINER.lock().unwrap_or_else(|e| e.into_inner());
-        use crate::learn::model::{ModelCard, SegmentModel};
         let frame = tiny_detect_frame();
-        let mut trainer = Trainer::new(tiny_detect_config(), &classes(), &Device::flex()).unwrap();
-        for _ in 0..3 {
-            trainer.step(&frame, 1e-2);
-        }
-        let table = classes();
-        let model = SegmentModel {
-            card: ModelCard::new(
-                trainer.net_config(),
-                tiny_front(&tiny_detect_config()).view,
-                &table,
-                serde_json::to_value(&trainer.config).unwrap(),
-                vec!["tiny".into()],
-            ),
-            net: trainer.net.valid(),
-            device: Device::flex(),
-            packed: None,
-        };
         let dir = tempfile::tempdir().unwrap();
-        model.save(dir.path()).unwrap();
-        let loaded = SegmentModel::load(dir.path(), &Device::flex(), &table).unwrap();
-        assert_eq!(loaded.card, model.card);
-        let origin = frame.layout.origin();
-        let things = table.things();
-        let predict = |m: &SegmentModel| {
-            m.predict(
-                &frame.points,
-                origin,
-                Some(&frame.normals),
-                Some(&frame.curvature),
-                &things,
-            )
-        };
-        let (a, b) = (predict(&model), predict(&loaded));
+        let (model, loaded) = trained_saved_loaded(tiny_detect_config(), &frame, dir.path());
+        let (a, b) = (predicted(&model, &frame), predicted(&loaded, &frame));
         assert_eq!(a, b);
         // Every point is labelled with a real class, and has the head's vote.
         assert!(a.semantic.iter().all(|&c| c > 0));
         assert_eq!(a.votes.as_ref().map(Vec::len), Some(frame.points.len()));
         // Another class table is refused by name.
         let other = ClassTable::new([("tree", [0, 200, 0], false)]);
-        let e = SegmentModel::load(dir.path(), &Device::flex(), &other)
+        let e = crate::learn::SegmentModel::load(dir.path(), &Device::flex(), &other)
             .unwrap_err()
             .to_string();
         assert!(e.contains("another class table"), "{e}");
