@@ -8,7 +8,8 @@
 # Environment: LIDARFLOW (the binary, default `lidarflow`), EPOCHS (default 10),
 # RUNS (which trainings, default the table of docs/results.md: full full-seed2
 # w20 w20-seed2 w50 w100 w200 no-merge no-aug no-rec no-cls no-clus no-wsl;
-# NAME-seedN trains NAME with seed N).
+# NAME-seedN trains NAME with seed N; fgnet-full and fgnet-w20 are full and w20 with the
+# `fgnet` point backbone).
 # Each model's training log is OUT/NAME.log.
 set -euo pipefail
 data=${1:-../shared/data/offroad}
@@ -44,6 +45,8 @@ for run in $runs; do
   case $kind in
     full) args=(--full --config "$(config "$run" '{}')") ;;
     w20) args=(--config "$(config "$run" '{}')") ;;
+    fgnet-full) args=(--full --config "$(config "$run" '{"backbone": "fgnet"}')") ;;
+    fgnet-w20) args=(--config "$(config "$run" '{"backbone": "fgnet"}')") ;;
     w50|w100|w200) args=(--labels "${kind#w}" --config "$(config "$run" '{}')") ;;
     no-merge) args=(--config "$(config "$run" '{"merge": false}')") ;;
     no-*) args=(--config "$(config "$run" "{\"weights\": {\"${kind#no-}\": 0.0}}")") ;;
