@@ -331,10 +331,10 @@ fn the_shipped_point_backbone_model_labels_every_point_of_a_held_out_drive() {
     assert!(eval.pseudo_labels.coverage > 0.999, "{:?}", eval.pseudo_labels);
     let unlabelled: u64 = eval.semantic.confusion.iter().map(|row| row[0]).sum();
     assert_eq!(unlabelled, 0, "every point carries its nearest sub-cloud point's class");
-    // Measured 0.31 and 0.80 on these frames (docs/results.md: the point net is weaker than `range`).
-    assert!(eval.semantic.miou > 0.25, "mIoU {}", eval.semantic.miou);
-    assert!(eval.semantic.accuracy > 0.7, "accuracy {}", eval.semantic.accuracy);
+    // Measured 0.39 and 0.89 on these frames (docs/results.md: the point net is weaker than `range`).
+    assert!(eval.semantic.miou > 0.33, "mIoU {}", eval.semantic.miou);
+    assert!(eval.semantic.accuracy > 0.8, "accuracy {}", eval.semantic.accuracy);
     for class in ["road", "building", "car"] {
-        assert!(eval.semantic.iou[class] > 0.6, "{class}: {:?}", eval.semantic.iou);
+        assert!(eval.semantic.iou[class] > 0.8, "{class}: {:?}", eval.semantic.iou);
     }
 }

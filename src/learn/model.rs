@@ -67,7 +67,7 @@ pub struct Prediction {
     /// The detection head's vote per point, when the model has the head.
     pub votes: Option<Vec<ObjectVote>>,
     /// The most probable of the asked thing classes per point, from its own
-    /// pixel, when any were asked for.
+    /// unit (pixel or nearest sub-cloud point), when any were asked for.
     pub things: Option<ThingScores>,
 }
 
@@ -226,7 +226,7 @@ impl SegmentModel {
         let mut score = vec![0f32; plane];
         let mut thing_class = vec![UNLABELLED; if things.is_empty() { 0 } else { plane }];
         let mut thing_score = vec![0f32; thing_class.len()];
-        // Per pixel and independent; in parallel, as the 19 exponentials a pixel
+        // Per unit and independent; in parallel, as the 19 exponentials a unit
         // cost as much as a small layer of the network.
         let classify = |p: usize, class: &mut u16, score: &mut f32| {
             let (mut best, mut best_logit) = (0, f32::NEG_INFINITY);
@@ -300,8 +300,8 @@ impl SegmentModel {
             _ => None,
         };
         let things = (!things.is_empty()).then(|| {
-            let pixel = |p: u32| (p != NONE).then_some(p as usize);
-            let per_point = layout.unit_of_point().iter().map(|&p| pixel(p));
+            let unit = |p: u32| (p != NONE).then_some(p as usize);
+            let per_point = layout.unit_of_point().iter().map(|&p| unit(p));
             ThingScores {
                 class: per_point
                     .clone()

@@ -567,7 +567,7 @@ impl Trainer {
 }
 
 /// Class distribution of each expansion cluster of `frame` from the cluster
-/// head on the cluster's mean embedding (uniform for clusters no pixel shows):
+/// head on the cluster's mean embedding (uniform for clusters no unit shows):
 /// what M_seg reads when the merge grows the segments again.
 pub fn cluster_distributions(net: &Network, device: &Device, frame: &TrainingFrame) -> Vec<Vec<f32>> {
     let plane = frame.layout.units();
@@ -752,8 +752,8 @@ fn common_units(layout: &Layout, copy: &Layout, source: &[u32]) -> (Vec<i64>, Ve
 }
 
 /// For the segments holding weak labels (clicks: L_Clus is supervised by true
-/// labels only, never by self-labelled segments): a `[pixels, segments]`
-/// averaging matrix (column j is 1/n on the n pixels of segment j) and the
+/// labels only, never by self-labelled segments): a `[units, segments]`
+/// averaging matrix (column j is 1/n on the n units of segment j) and the
 /// segments' network classes. `None` when no segment holds a label.
 fn labelled_segment_means(frame: &TrainingFrame) -> Option<(Vec<f32>, Vec<usize>)> {
     let labels = &frame.segmentation.labels;
