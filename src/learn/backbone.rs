@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::fg_net::{FgInput, FgNet, FgNetConfig};
 use super::range_image::{RangeImage, RangeView, INPUT_CHANNELS};
-use super::range_net::{RangeNet, RangeNetConfig};
+use super::range_net::{RangeNet, RangeNetConfig, RangeOutput};
 use super::sub_cloud::SubCloud;
 use crate::frame::PointCloud;
 
@@ -209,26 +209,7 @@ impl Network {
         match (self, frame, copy) {
             (Self::Range(net), NetInput::Image(a), NetInput::Image(b)) => {
                 let out = net.forward(Tensor::cat(vec![a.clone(), b.clone()], 0), usize::from(reconstruct));
-                let [_, c, rows, cols] = out.logits.dims();
-                let e = out.embedding.dims()[1];
-                let plane = rows * cols;
-                let take =
-                    |t: &Tensor<4>, i: usize, channels: usize| t.clone().narrow(0, i, 1).reshape([channels, plane]);
-                let frame = UnitOutput {
-                    logits: take(&out.logits, 0, c),
-                    reconstructed: out.reconstructed.map(|r| r.reshape([c, plane])),
-                    embedding: take(&out.embedding, 0, e),
-                    presence: out.presence.clone().narrow(0, 0, 1),
-                    detection: out.detection.map(|d| d.narrow(0, 0, 1)),
-                };
-                let copy = UnitOutput {
-                    logits: take(&out.logits, 1, c),
-                    reconstructed: None,
-                    embedding: take(&out.embedding, 1, e),
-                    presence: out.presence.narrow(0, 1, 1),
-                    detection: None,
-                };
-                (frame, copy)
+                (image_output(&out, 0), image_output(&out, 1))
             }
             (Self::Points(_), NetInput::Points(_), NetInput::Points(_)) => {
                 (self.forward(frame, reconstruct), self.forward(copy, false))
@@ -241,17 +222,7 @@ impl Network {
     pub fn forward(&self, input: &NetInput, reconstruct: bool) -> UnitOutput {
         match (self, input) {
             (Self::Range(net), NetInput::Image(image)) => {
-                let out = net.forward(image.clone(), usize::from(reconstruct));
-                let [_, c, rows, cols] = out.logits.dims();
-                let e = out.embedding.dims()[1];
-                let plane = rows * cols;
-                UnitOutput {
-                    logits: out.logits.reshape([c, plane]),
-                    reconstructed: out.reconstructed.map(|r| r.reshape([c, plane])),
-                    embedding: out.embedding.reshape([e, plane]),
-                    presence: out.presence,
-                    detection: out.detection,
-                }
+                image_output(&net.forward(image.clone(), usize::from(reconstruct)), 0)
             }
             (Self::Points(net), NetInput::Points(points)) => net.forward(points, reconstruct),
             _ => panic!("a network fed another backbone's input"),
@@ -289,5 +260,31 @@ impl Network {
             Self::Range(net) => net.try_load_file(path).map(Self::Range).map_err(|e| format!("{e:?}")),
             Self::Points(net) => net.try_load_file(path).map(Self::Points).map_err(|e| format!("{e:?}")),
         }
+    }
+}
+
+/// Image `i` of a range net's batch, channel-major over its pixels. P'_out
+/// and the detection head's output go with the first image only (the frame,
+/// not its augmented copy).
+fn image_output(out: &RangeOutput, i: usize) -> UnitOutput {
+    let [_, c, rows, cols] = out.logits.dims();
+    let e = out.embedding.dims()[1];
+    let plane = rows * cols;
+    let take = |t: &Tensor<4>, channels: usize| t.clone().narrow(0, i, 1).reshape([channels, plane]);
+    let first = i == 0;
+    UnitOutput {
+        logits: take(&out.logits, c),
+        reconstructed: out
+            .reconstructed
+            .as_ref()
+            .filter(|_| first)
+            .map(|r| r.clone().reshape([c, plane])),
+        embedding: take(&out.embedding, e),
+        presence: out.presence.clone().narrow(0, i, 1),
+        detection: out
+            .detection
+            .as_ref()
+            .filter(|_| first)
+            .map(|d| d.clone().narrow(0, 0, 1)),
     }
 }

@@ -146,13 +146,14 @@ impl SubCloudSpec {
         }
         let k = self.neighbours.max(1);
         let mut out: Vec<Level> = Vec::with_capacity(members.len());
-        let mut position_of_level = winner.iter().map(|&i| relative(i)).collect::<Vec<_>>();
         let mut trees: Vec<Octree> = Vec::with_capacity(members.len());
         for (l, picked) in members.iter().enumerate() {
-            if l > 0 {
-                position_of_level = picked.iter().map(|&p| out[l - 1].positions[p as usize]).collect();
-            }
-            let tree = tree_of(&position_of_level);
+            let positions: Vec<[f32; 3]> = if l == 0 {
+                winner.iter().map(|&i| relative(i)).collect()
+            } else {
+                picked.iter().map(|&p| out[l - 1].positions[p as usize]).collect()
+            };
+            let tree = tree_of(&positions);
             let neighbours = padded_graph(&tree, k);
             let pool = if l > 0 {
                 let finer = &out[l - 1].neighbours;
@@ -164,7 +165,7 @@ impl SubCloudSpec {
                 Vec::new()
             };
             out.push(Level {
-                positions: position_of_level.clone(),
+                positions,
                 neighbours,
                 pool,
                 up: Vec::new(),
