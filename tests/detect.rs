@@ -587,8 +587,19 @@ impl LeaningScene {
     }
 
     /// `detect` on the scene with `candidates` and `source`, under a detection
-    /// head that sees no object anywhere (no learned box): boxes and instances.
+    /// head that sees no object anywhere (no learned box), without the
+    /// car-shaped groups: boxes and instances.
     fn detect(&self, candidates: f32, source: lidarflow::detect::BoxSource) -> (Vec<Box3>, Vec<u32>) {
+        self.detect_with(candidates, source, false)
+    }
+
+    /// [`Self::detect`], with the car-shaped groups on or off.
+    fn detect_with(
+        &self,
+        candidates: f32,
+        source: lidarflow::detect::BoxSource,
+        shapes: bool,
+    ) -> (Vec<Box3>, Vec<u32>) {
         use lidarflow::detect::{annotate, DetectConfig};
         use lidarflow::frame::{ObjectVote, ThingScores};
         let classes = lidarflow::ClassTable::default();
@@ -612,6 +623,7 @@ impl LeaningScene {
         let config = DetectConfig {
             candidates,
             source,
+            shapes,
             ..DetectConfig::default()
         };
         annotate(&mut frame, &config, &classes).unwrap();
@@ -722,6 +734,82 @@ fn a_car_called_car_only_in_part_is_boxed_from_every_point_leaning_to_car() {
     let (learned, _) = scene.detect(0.2, BoxSource::Learned);
     assert_eq!(learned, boxes);
     assert!(scene.detect(2.0, BoxSource::Learned).0.is_empty());
+}
+
+/// A far object of yaw 0 on the ground (z 0) as a sensor at the origin scans
+/// it: its rear face and its side towards the sensor, points 0.25 m apart on
+/// three scan lines, 0.5, 1 and 1.45 m up (and never above its top).
+fn scanned(b: &Box3) -> Vec<[f32; 3]> {
+    let [cx, cy, _] = b.center;
+    let [l, w, h] = b.size;
+    let (rear, side) = (cx - l / 2.0, if cy > 0.0 { cy - w / 2.0 } else { cy + w / 2.0 });
+    let steps = |from: f32, span: f32| (0..=(span / 0.25).round() as usize).map(move |k| from + 0.25 * k as f32);
+    let mut out = Vec::new();
+    for z in [0.5f32, 1.0, 1.45].into_iter().filter(|&z| z <= h) {
+        out.extend(steps(cy - w / 2.0, w).map(|y| [rear, y, z]));
+        out.extend(steps(rear + 0.25, l - 0.25).map(|x| [x, side, z]));
+    }
+    out
+}
+
+#[test]
+fn car_shaped_groups_complete_a_far_car_called_pole_in_part_and_box_one_called_vegetation() {
+    use lidarflow::detect::BoxSource;
+    let classes = lidarflow::ClassTable::default();
+    let id = |name: &str| classes.id(name).unwrap();
+    let (car, pole, vegetation, building, road) = (id("car"), id("pole"), id("vegetation"), id("building"), id("road"));
+    // A far car seen from behind and one side, sparsely: the network calls its
+    // far half car and its near half pole (segment 1).
+    let partly = boxed([40.0, 1.5, 0.78], [4.2, 1.8, 1.55], 0.0);
+    let mut scene = LeaningScene::default();
+    let mut called = 0;
+    for q in scanned(&partly) {
+        let far = q[0] >= partly.center[0];
+        called += far as usize;
+        scene.push(q, if far { car } else { pole }, 1, if far { 0.9 } else { 0.0 });
+    }
+    assert!(called < 30, "a far car's object: {called} points");
+    // A car called vegetation, at car probability 0.02 (segment 2).
+    let unseen = boxed([35.0, -2.5, 0.78], [4.2, 1.8, 1.55], 0.0);
+    let first_unseen = scene.points.len();
+    for q in scanned(&unseen) {
+        scene.push(q, vegetation, 2, 0.02);
+    }
+    let standing = scene.points.len() - first_unseen;
+    // A wall 10 m long called building (segment 3), and the road under all of them.
+    for q in scanned(&boxed([40.0, 5.0, 1.0], [10.0, 0.3, 2.0], 0.0)) {
+        scene.push(q, building, 3, 0.0);
+    }
+    scene.road([30.0, -4.0], road, 4, 0.0);
+    let cars = |shapes: bool| -> Vec<Box3> {
+        let (boxes, _) = scene.detect_with(2.0, BoxSource::Fitted, shapes);
+        boxes.into_iter().filter(|b| b.class == car).collect()
+    };
+    let before = cars(false);
+    assert_eq!(before.len(), 1, "without shapes only the called half: {before:?}");
+    let part = bev_iou(&before[0], &partly);
+    let after = cars(true);
+    assert_eq!(
+        after.len(),
+        2,
+        "the completed car and the candidate, not the wall: {after:?}"
+    );
+    let whole = bev_iou(&after[0], &partly);
+    assert!(
+        whole > 0.8 && whole > part + 0.2,
+        "completed: IoU {whole} against {part} from the called half"
+    );
+    assert!(after[0].instance > 0, "the completed car keeps its instance");
+    let candidate = &after[1];
+    assert!(bev_iou(candidate, &unseen) > 0.8, "{candidate:?}");
+    assert_eq!(candidate.instance, 0, "a candidate names no instance");
+    let support = standing as f32 / (standing as f32 + lidarflow::detect::SUPPORT);
+    assert!(
+        (candidate.score - 0.02 * support).abs() < 1e-5,
+        "scored by its mean car probability times its support: {} against {}",
+        candidate.score,
+        0.02 * support
+    );
 }
 
 #[test]

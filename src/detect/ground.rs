@@ -22,6 +22,10 @@ const MAX_DENSE_CELLS: usize = 1 << 20;
 #[derive(Debug, Clone)]
 pub struct GroundGrid {
     cells: Cells,
+    /// Cell side, metres.
+    cell: f32,
+    /// Cells read around a point in each direction.
+    reach: i32,
 }
 
 /// The (sum of heights, points) of each cell: a dense array over the ground's
@@ -54,24 +58,36 @@ impl Cells {
     }
 }
 
-fn cell_of(x: f32, y: f32) -> (i32, i32) {
-    (cell_index(x, CELL), cell_index(y, CELL))
-}
-
 impl GroundGrid {
     /// The grid of the points whose class (`semantic`) is a ground class.
     pub fn new(x: &[f32], y: &[f32], z: &[f32], semantic: &[u16], classes: &ClassTable) -> Self {
-        Self::with_dense_limit(x, y, z, semantic, classes, MAX_DENSE_CELLS)
+        Self::with_dense_limit([x, y, z], semantic, classes, CELL, REACH, MAX_DENSE_CELLS)
     }
 
-    fn with_dense_limit(
+    /// The same with cells of side `cell` metres, read `reach` cells around a
+    /// point: a coarse grid knows the ground under far objects, between whose
+    /// scan lines a fine one holds no ground point.
+    pub fn with_cells(
         x: &[f32],
         y: &[f32],
         z: &[f32],
         semantic: &[u16],
         classes: &ClassTable,
+        cell: f32,
+        reach: i32,
+    ) -> Self {
+        Self::with_dense_limit([x, y, z], semantic, classes, cell, reach, MAX_DENSE_CELLS)
+    }
+
+    fn with_dense_limit(
+        [x, y, z]: [&[f32]; 3],
+        semantic: &[u16],
+        classes: &ClassTable,
+        cell: f32,
+        reach: i32,
         max_dense: usize,
     ) -> Self {
+        let cell_of = |x: f32, y: f32| (cell_index(x, cell), cell_index(y, cell));
         let ground: Vec<u16> = GROUND_CLASSES.iter().filter_map(|name| classes.id(name)).collect();
         let is_ground: Vec<bool> = (0..=ground.iter().copied().max().unwrap_or(0))
             .map(|c| ground.contains(&c))
@@ -107,15 +123,16 @@ impl GroundGrid {
             }
             Cells::Sparse(map)
         };
-        Self { cells }
+        Self { cells, cell, reach }
     }
 
     /// The ground's height near (x, y): the mean over the cells within
-    /// [`REACH`] cells that hold ground points, nearest ring first (so a kerb
-    /// further off does not lift a car's box); `None` when there are none.
+    /// [`REACH`] cells (or the grid's own reach) that hold ground points,
+    /// nearest ring first (so a kerb further off does not lift a car's box);
+    /// `None` when there are none.
     pub fn height_near(&self, x: f32, y: f32) -> Option<f32> {
-        let (cx, cy) = cell_of(x, y);
-        for reach in 1..=REACH {
+        let (cx, cy) = (cell_index(x, self.cell), cell_index(y, self.cell));
+        for reach in 1..=self.reach {
             let (mut sum, mut n) = (0.0, 0u32);
             for dx in -reach..=reach {
                 for dy in -reach..=reach {
@@ -158,7 +175,7 @@ mod tests {
         let z: Vec<f32> = points.iter().map(|p| p.2).collect();
         let semantic: Vec<u16> = points.iter().map(|p| p.3).collect();
         for limit in [MAX_DENSE_CELLS, 1] {
-            let grid = GroundGrid::with_dense_limit(&x, &y, &z, &semantic, &classes, limit);
+            let grid = GroundGrid::with_dense_limit([&x, &y, &z], &semantic, &classes, CELL, REACH, limit);
             assert_eq!(matches!(grid.cells, Cells::Dense { .. }), limit == MAX_DENSE_CELLS);
             // Around (1, 0): ring 1 holds (0, 0) and (2, 0); the car's cell is no ground.
             assert_eq!(grid.height_near(1.5, 0.5), Some((-1.0 - 2.0 - 4.0) / 3.0));

@@ -7,9 +7,7 @@
 //! car's roof is seen at a grazing angle, its scan lines far apart, and its
 //! footprint is striped with gaps that are not between objects.
 
-use rustc_hash::FxHashMap;
-
-use super::cells::cell_index;
+use super::cells::touching_groups;
 
 /// Settings of [`instances_of`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,44 +56,7 @@ pub fn centre_of(members: &[u32], x: &[f32], y: &[f32]) -> (f32, f32) {
 /// The pieces of `points` whose bird's-eye cells touch, largest first; a
 /// piece under `min_points` joins the piece whose centre is nearest.
 fn split_by_gaps(points: &[u32], x: &[f32], y: &[f32], config: InstanceConfig) -> Vec<Vec<u32>> {
-    let cell_of = |i: u32| {
-        let i = i as usize;
-        (cell_index(x[i], config.cell), cell_index(y[i], config.cell))
-    };
-    let mut cells: FxHashMap<(i32, i32), usize> = FxHashMap::default();
-    for &p in points {
-        cells.entry(cell_of(p)).or_insert(usize::MAX);
-    }
-    // Flood fill over occupied cells.
-    let keys: Vec<(i32, i32)> = cells.keys().copied().collect();
-    let mut pieces = 0;
-    for start in keys {
-        if cells[&start] != usize::MAX {
-            continue;
-        }
-        let mut stack = vec![start];
-        cells.insert(start, pieces);
-        while let Some((cx, cy)) = stack.pop() {
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    let n = (cx + dx, cy + dy);
-                    if cells.get(&n) == Some(&usize::MAX) {
-                        cells.insert(n, pieces);
-                        stack.push(n);
-                    }
-                }
-            }
-        }
-        pieces += 1;
-    }
-    let mut out: Vec<Vec<u32>> = vec![Vec::new(); pieces];
-    for &p in points {
-        out[cells[&cell_of(p)]].push(p);
-    }
-    // Ties by first point, not by the hash map's order: the same frame gives the
-    // same instance ids in every process (the distributed run is compared byte
-    // for byte with the single-process one).
-    out.sort_by_key(|piece| (std::cmp::Reverse(piece.len()), piece[0]));
+    let out = touching_groups(points, x, y, config.cell);
     let (mut large, mut small) = (Vec::new(), Vec::new());
     for (i, piece) in out.into_iter().enumerate() {
         if i == 0 || piece.len() >= config.min_points {
@@ -128,10 +89,8 @@ fn split_by_gaps(points: &[u32], x: &[f32], y: &[f32], config: InstanceConfig) -
 /// one object (cars run from 3.5 to 5 m and are 1.6 to 2 m wide).
 const ONE_OBJECT_SLACK: [f32; 2] = [1.25, 1.5];
 
-/// Whether the bird's-eye footprint of `points` fits in one object of
-/// `typical` size: its extents along its principal axes, longer first, within
-/// [`ONE_OBJECT_SLACK`] of the typical length and width.
-fn fits_one_object(points: &[u32], x: &[f32], y: &[f32], typical: [f32; 3]) -> bool {
+/// The bird's-eye extents of `points` along their principal axes, the longer first.
+pub fn principal_extents(points: &[u32], x: &[f32], y: &[f32]) -> (f32, f32) {
     let (cx, cy) = centre_of(points, x, y);
     let offsets = || points.iter().map(|&p| (x[p as usize] - cx, y[p as usize] - cy));
     let (sxx, sxy, syy) = offsets().fold((0.0, 0.0, 0.0), |(a, b, c), (dx, dy)| {
@@ -148,7 +107,18 @@ fn fits_one_object(points: &[u32], x: &[f32], y: &[f32], typical: [f32; 3]) -> b
         hi - lo
     };
     let (a, b) = (extent(axes.column(0).into()), extent(axes.column(1).into()));
-    let (long, short) = if a >= b { (a, b) } else { (b, a) };
+    if a >= b {
+        (a, b)
+    } else {
+        (b, a)
+    }
+}
+
+/// Whether the bird's-eye footprint of `points` fits in one object of
+/// `typical` size: its [`principal_extents`] within [`ONE_OBJECT_SLACK`] of
+/// the typical length and width.
+fn fits_one_object(points: &[u32], x: &[f32], y: &[f32], typical: [f32; 3]) -> bool {
+    let (long, short) = principal_extents(points, x, y);
     long <= typical[0] * ONE_OBJECT_SLACK[0] && short <= typical[1] * ONE_OBJECT_SLACK[1]
 }
 

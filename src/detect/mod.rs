@@ -6,7 +6,7 @@
 //! [`fit`] (a box from an object's points), [`ground`] (the ground's height
 //! under an object), [`nms`], [`instances`] (segments of thing classes
 //! into objects), [`votes`] (the detection head's per-point votes grouped
-//! into boxes).
+//! into boxes), [`shapes`] (car-shaped groups of points no object holds).
 
 pub mod cells;
 pub mod fit;
@@ -14,6 +14,7 @@ pub mod ground;
 pub mod instances;
 pub mod iou;
 pub mod nms;
+pub mod shapes;
 pub mod votes;
 
 pub use fit::{fit_box, typical_size, FitMode};
@@ -82,6 +83,12 @@ pub struct DetectConfig {
     /// it. The points keep the network's class, and only those it calls a
     /// thing carry an instance. Above 1, none.
     pub candidates: f32,
+    /// Car-shaped groups of standing points ([`shapes::car_shaped`]) complete
+    /// the far car objects of a few points they hold, and, where they hold no
+    /// car object, are boxed as car candidates, scored by the network's mean
+    /// car probability over their points (the frame's `thing_scores`) times
+    /// their support, ranked with the other candidates.
+    pub shapes: bool,
 }
 
 impl Default for DetectConfig {
@@ -96,6 +103,7 @@ impl Default for DetectConfig {
             votes: VoteGrouping::default(),
             refit: true,
             candidates: CANDIDATES,
+            shapes: true,
         }
     }
 }
@@ -269,6 +277,87 @@ fn fitting_classes(
         .unzip()
 }
 
+/// Objects of fewer points than this are far cars seen in part, which a
+/// car-shaped group they lie in completes ([`car_shaped_candidates`]).
+const SHAPE_COMPLETES: usize = 30;
+
+/// The car-shaped groups of the frame's standing points ([`DetectConfig::shapes`]):
+/// a group that holds points of exactly one car object of fewer than
+/// [`SHAPE_COMPLETES`] points adds its points to that object (the rest of a far
+/// car the network calls pole or vegetation); a group that holds no car object
+/// is returned as a car candidate, scored by the network's mean car
+/// probability over its points times its support.
+fn car_shaped_candidates(
+    frame: &Frame,
+    objects: &mut [instances::Instance],
+    instance: &[u32],
+    ground: &GroundGrid,
+    config: &DetectConfig,
+    classes: &ClassTable,
+) -> Vec<Box3> {
+    let Some(car) = classes.id("car") else {
+        return Vec::new();
+    };
+    let p = &frame.points;
+    let things = frame.annotations.thing_scores.as_ref();
+    let car_probability = |i: u32| {
+        things.map_or(0.0, |t| {
+            if t.class[i as usize] == car {
+                t.score[i as usize]
+            } else {
+                0.0
+            }
+        })
+    };
+    let semantic = frame.annotations.semantic.as_deref().unwrap_or_default();
+    let (cell, reach) = shapes::COARSE_GROUND;
+    let coarse = GroundGrid::with_cells(&p.x, &p.y, &p.z, semantic, classes, cell, reach);
+    // Only far points: near the sensor the network calls its cars, and the
+    // grouping of every point would cost more than the rest of `detect`.
+    let far: Vec<u32> = (0..p.len() as u32)
+        .filter(|&i| p.x[i as usize].hypot(p.y[i as usize]) >= SHAPES_FROM)
+        .collect();
+    let mut candidates = Vec::new();
+    let (cell, min_points) = (config.instances.cell, config.instances.min_points);
+    for group in shapes::car_shaped(p, &far, ground, &coarse, cell, min_points) {
+        let mut cars: Vec<u32> = group
+            .iter()
+            .map(|&i| instance[i as usize])
+            .filter(|&id| id != 0 && objects[id as usize - 1].class == car)
+            .collect();
+        cars.sort_unstable();
+        cars.dedup();
+        match cars[..] {
+            [] => {
+                let Some(mut b) = fit_members(p, &group, car, ground, config, classes) else {
+                    continue;
+                };
+                let lean = group.iter().map(|&i| car_probability(i)).sum::<f32>() / group.len() as f32;
+                // A floor keeps the groups the network gives no car probability at all in the ranking, by support.
+                b.score = lean.max(SHAPE_FLOOR) * supported(group.len(), config.support);
+                candidates.push(b);
+            }
+            [id] if objects[id as usize - 1].points.len() < SHAPE_COMPLETES => {
+                let object = &mut objects[id as usize - 1];
+                object
+                    .points
+                    .extend(group.iter().filter(|&&i| instance[i as usize] != id));
+                object.points.sort_unstable();
+            }
+            _ => {}
+        }
+    }
+    candidates
+}
+
+/// Range, metres in bird's-eye view, from which points are grouped into car
+/// shapes ([`car_shaped_candidates`]): on the tuning seeds 100-101 the cars
+/// the weak network missed lay 35-120 m off, a few at 20 m.
+const SHAPES_FROM: f32 = 15.0;
+
+/// The least car probability a car-shaped group is scored with ([`car_shaped_candidates`]).
+const SHAPE_FLOOR: f32 = 1e-3;
+
 /// Instances and boxes of a frame from its predicted classes (`semantic`, the
 /// network's) and merged `segment`s: writes `instance` and `boxes`. Fitted
 /// boxes come from [`fit_objects`]; learned ones from the frame's
@@ -294,10 +383,14 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
     };
     // Fitted and refitted boxes reach down to the ground; learned boxes kept as
     // the head voted them need no grid.
-    let ground = (config.source != BoxSource::Learned || config.refit || leaning.is_some())
+    let ground = (config.source != BoxSource::Learned || config.refit || leaning.is_some() || config.shapes)
         .then(|| GroundGrid::new(&p.x, &p.y, &p.z, semantic, classes));
     let ground = ground.as_ref();
-    let (mut instance, objects) = instances_of_classes(p, fit_semantic, segment, config, classes);
+    let (mut instance, mut objects) = instances_of_classes(p, fit_semantic, segment, config, classes);
+    let shaped = match (config.shapes, ground) {
+        (true, Some(ground)) => car_shaped_candidates(frame, &mut objects, &instance, ground, config, classes),
+        _ => Vec::new(),
+    };
     // Which objects hold points the network calls a thing, and which points it
     // only leans towards; instances label only the former (without candidates
     // the latter are in no object).
@@ -321,7 +414,7 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
     // An object made only of points the network leans towards is a candidate,
     // and names no instance; with learned boxes, so is one it calls in part
     // (its called points alone have no fitted box there).
-    let (candidates, fitted): (Vec<Box3>, Vec<Box3>) = fitted
+    let (mut candidates, fitted): (Vec<Box3>, Vec<Box3>) = fitted
         .into_iter()
         .map(|b| {
             if called[b.instance as usize] {
@@ -331,6 +424,7 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
             }
         })
         .partition(|b| b.instance == 0 || config.source == BoxSource::Learned);
+    candidates.extend(shaped);
     let learned = match config.source {
         BoxSource::Fitted => Vec::new(),
         BoxSource::Learned | BoxSource::Both => {

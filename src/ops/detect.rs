@@ -12,7 +12,7 @@ use crate::runtime::{NodeBody, Operator, Role};
 pub(super) const SPEC: OpSpec = OpSpec {
     name: "detect",
     role: Role::Operator,
-    summary: "Instances and 3D boxes: the points of each thing class in a merged segment become objects (split at bird's-eye gaps), each gets a fitted box (L-shape closeness fit over yaw, trimmed extents, partial views grown to the class's typical size); or boxes from the detection head's votes (refitted to their voters' points), or both; then candidate boxes where the network gives a thing class some probability without calling it (scored by that probability, after the others); thinned by NMS.",
+    summary: "Instances and 3D boxes: the points of each thing class in a merged segment become objects (split at bird's-eye gaps), each gets a fitted box (L-shape closeness fit over yaw, trimmed extents, partial views grown to the class's typical size); or boxes from the detection head's votes (refitted to their voters' points), or both; then candidate boxes where the network gives a thing class some probability without calling it (scored by that probability, after the others), and car-shaped groups of far standing points that complete a far car seen in part or become car candidates; thinned by NMS.",
     params: &[
         ParamSpec { name: "boxes", kind: ParamKind::Choice(&["fitted", "learned", "both"]), default: ParamDefault::Value("\"fitted\""), doc: "where boxes come from: fitted to each instance; learned = the detection head's votes grouped (a `segment` model trained with `--task detect`); both = the two merged by NMS, fitted boxes first (a learned box adds an object no fitted box covers)" },
         ParamSpec { name: "orientation", kind: ParamKind::Choice(&["oriented", "axis-aligned"]), default: ParamDefault::Value("\"oriented\""), doc: "oriented = yaw fitted (driving); axis-aligned = the paper's indoor boxes" },
@@ -25,6 +25,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
         ParamSpec { name: "vote_radius", kind: ParamKind::Float { min: 0.05, max: 10.0 }, default: ParamDefault::Value("1.0"), doc: "learned boxes: votes for centres within this bird's-eye distance (metres) of a group's most confident vote join it" },
         ParamSpec { name: "refit", kind: ParamKind::Bool, default: ParamDefault::Value("true"), doc: "learned boxes: refit each to the points that voted for it (the fitter's box with the head's class and score); false = the votes' mean box" },
         ParamSpec { name: "candidates", kind: ParamKind::Float { min: 0.0, max: 2.0 }, default: ParamDefault::Value("0.1"), doc: "points `segment` labels as a stuff class but gives a thing class at least this probability are boxed as that class: with the points it calls that class in their segment (one object, boxed from all of them), or alone as candidate objects, scored by that probability (after every other box, as they score lower) and kept where no other box of their class overlaps; needs `segment` in the same process (0.1: chosen on simulated seeds 100-101, where it raised car recall@0.5 from 0.659 to 0.715 for 1.8× the car boxes; above 1, none)" },
+        ParamSpec { name: "shapes", kind: ParamKind::Bool, default: ParamDefault::Value("true"), doc: "group the points beyond 15 m standing 0.3-2.5 m above the ground where they touch in bird's-eye view, and keep the groups shaped like a car (footprint 1-5.5 m long and at most 2.5 m wide, top 0.8-2.2 m up): a group holding one car object of under 30 points completes it (a far car called car in part, pole or vegetation elsewhere), a group holding none becomes a car candidate, scored by the network's mean car probability over its points times its support (chosen on simulated seeds 100-101, where car recall@0.5 rose from 0.735 to 0.755 and AP stayed)" },
         ParamSpec { name: "min_votes", kind: ParamKind::Int { min: 1, max: 100_000 }, default: ParamDefault::Value("5"), doc: "learned boxes: votes a group needs to become a box (5, as `min_points`)" },
     ],
     replicable: true,
@@ -50,6 +51,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
             },
             refit: p.bool("refit"),
             candidates: p.float("candidates") as f32,
+            shapes: p.bool("shapes"),
         };
         let classes = ctx.classes.clone();
         Ok(NodeBody::Operator(Box::new(move || {
