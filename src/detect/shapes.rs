@@ -115,8 +115,8 @@ mod tests {
                 rng.range(-20.0, 20.0),
                 rng.range(-0.05, 0.05),
             );
-            semantic.push(1);
         }
+        semantic.resize(cloud.x.len(), 1);
         let mut members = Vec::new();
         for &(cx, cy, l, w, h) in objects {
             let first = cloud.x.len() as u32;
@@ -134,11 +134,10 @@ mod tests {
                     cy + rng.range(-0.5 * w, 0.5 * w),
                     h,
                 );
-                semantic.push(2);
-                semantic.push(2);
             }
             members.push((first..cloud.x.len() as u32).collect());
         }
+        semantic.resize(cloud.x.len(), 2);
         (cloud, semantic, members)
     }
 
