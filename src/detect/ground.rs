@@ -126,8 +126,13 @@ impl GroundGrid {
         Self { cells, cell, reach }
     }
 
-    /// The ground's height near (x, y): the mean over the cells within
-    /// [`REACH`] cells (or the grid's own reach) that hold ground points,
+    /// Cell side, metres: every point of a cell gets the same [`Self::height_near`].
+    pub fn cell(&self) -> f32 {
+        self.cell
+    }
+
+    /// The ground's height near (x, y): the mean over the cells within the
+    /// grid's reach ([`REACH`] for [`Self::new`]) that hold ground points,
     /// nearest ring first (so a kerb further off does not lift a car's box);
     /// `None` when there are none.
     pub fn height_near(&self, x: f32, y: f32) -> Option<f32> {

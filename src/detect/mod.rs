@@ -6,7 +6,7 @@
 //! [`fit`] (a box from an object's points), [`ground`] (the ground's height
 //! under an object), [`nms`], [`instances`] (segments of thing classes
 //! into objects), [`votes`] (the detection head's per-point votes grouped
-//! into boxes), [`shapes`] (car-shaped groups of points no object holds).
+//! into boxes), [`shapes`] (car-shaped groups of far points standing above the ground).
 
 pub mod cells;
 pub mod fit;
@@ -289,6 +289,7 @@ const SHAPE_COMPLETES: usize = 30;
 /// probability over its points times its support.
 fn car_shaped_candidates(
     frame: &Frame,
+    semantic: &[u16],
     objects: &mut [instances::Instance],
     instance: &[u32],
     ground: &GroundGrid,
@@ -309,7 +310,6 @@ fn car_shaped_candidates(
             }
         })
     };
-    let semantic = frame.annotations.semantic.as_deref().unwrap_or_default();
     let (cell, reach) = shapes::COARSE_GROUND;
     let coarse = GroundGrid::with_cells(&p.x, &p.y, &p.z, semantic, classes, cell, reach);
     // Only far points: near the sensor the network calls its cars, and the
@@ -388,7 +388,9 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
     let ground = ground.as_ref();
     let (mut instance, mut objects) = instances_of_classes(p, fit_semantic, segment, config, classes);
     let shaped = match (config.shapes, ground) {
-        (true, Some(ground)) => car_shaped_candidates(frame, &mut objects, &instance, ground, config, classes),
+        (true, Some(ground)) => {
+            car_shaped_candidates(frame, semantic, &mut objects, &instance, ground, config, classes)
+        }
         _ => Vec::new(),
     };
     // Which objects hold points the network calls a thing, and which points it

@@ -1,7 +1,7 @@
 //! Car-shaped groups found by geometry alone. The weak network calls many far
-//! cars of a few dozen points something else (terrain, building, vegetation)
-//! and gives them no thing probability worth a candidate, so no object holds
-//! them (docs/results.md). The classic LiDAR pipeline finds them anyway: the
+//! cars of a few dozen points something else (pole, vegetation, building), in
+//! whole or in part, so no object holds them or one holds only a few of their
+//! points (docs/results.md). The classic LiDAR pipeline finds them anyway: the
 //! points standing above the ground, grouped where their bird's-eye cells
 //! touch, kept where a group's footprint and height fit a car seen whole or
 //! in part. A wall, a hedge or a tree is longer or taller than that; a pole or
@@ -26,36 +26,37 @@ const LENGTH: [f32; 2] = [1.0, 5.5];
 const WIDTH: f32 = 2.5;
 /// The top of a car-shaped group above the ground, metres.
 const TOP: [f32; 2] = [0.8, 2.2];
-/// The ground's height is looked up once per cell of this side, metres (the fine ground grid's).
-const GROUND_CELL: f32 = 1.0;
 /// Cell side and reach of the coarse ground grid, for far objects: between
 /// far scan lines the fine grid's 1 m cells hold no ground within 3 m.
 pub const COARSE_GROUND: (f32, i32) = (5.0, 2);
 
-/// The groups of the points `free` (indices into `points`) that are shaped
+/// The groups of the points `among` (indices into `points`) that are shaped
 /// like a car: the points between [`LIFT`] and [`CEILING`] above the ground
-/// under them (from `ground`, else from `coarse`, a grid of [`COARSE_GROUND`]), grouped where their bird's-eye cells of side `cell` touch,
-/// kept where the group has `min_points` points, its footprint along its
-/// principal axes fits [`LENGTH`] and [`WIDTH`] and its top lies within
-/// [`TOP`] of the ground.
-/// Largest group first.
+/// under them (from `ground`, else from `coarse`, a grid of
+/// [`COARSE_GROUND`]), grouped where their bird's-eye cells of side `cell`
+/// touch, kept where the group has `min_points` points, its footprint along
+/// its principal axes fits [`LENGTH`] and [`WIDTH`] and its top lies within
+/// [`TOP`] of the ground. Largest group first.
 pub fn car_shaped(
     points: &PointCloud,
-    free: &[u32],
+    among: &[u32],
     ground: &GroundGrid,
     coarse: &GroundGrid,
     cell: f32,
     min_points: usize,
 ) -> Vec<Vec<u32>> {
     let p = points;
+    // Looked up once per cell of the fine grid: its points share their height.
+    // The coarse grid's cells must hold whole fine cells for that.
+    debug_assert_eq!(coarse.cell() % ground.cell(), 0.0, "coarse cells of whole fine cells");
     let mut ground_of_cell: FxHashMap<(i32, i32), Option<f32>> = FxHashMap::default();
     let mut ground_at = |x: f32, y: f32| {
-        let key = (cell_index(x, GROUND_CELL), cell_index(y, GROUND_CELL));
+        let key = (cell_index(x, ground.cell()), cell_index(y, ground.cell()));
         *ground_of_cell
             .entry(key)
             .or_insert_with(|| ground.height_near(x, y).or_else(|| coarse.height_near(x, y)))
     };
-    let standing: Vec<u32> = free
+    let standing: Vec<u32> = among
         .iter()
         .copied()
         .filter(|&i| {
@@ -153,8 +154,8 @@ mod tests {
         let hedge_too_tall = (-5.0, -12.0, 3.0, 1.5, 2.4);
         let (cloud, semantic, members) = scene(&[car, wall, pole, hedge_too_tall]);
         let ground = GroundGrid::new(&cloud.x, &cloud.y, &cloud.z, &semantic, &classes());
-        let free: Vec<u32> = (0..cloud.x.len() as u32).collect();
-        let groups = car_shaped(&cloud, &free, &ground, &ground, 0.3, 5);
+        let all: Vec<u32> = (0..cloud.x.len() as u32).collect();
+        let groups = car_shaped(&cloud, &all, &ground, &ground, 0.3, 5);
         assert_eq!(
             groups.len(),
             1,
@@ -166,11 +167,11 @@ mod tests {
     }
 
     #[test]
-    fn only_the_free_points_are_grouped() {
+    fn only_the_given_points_are_grouped() {
         let (cloud, semantic, members) = scene(&[(10.0, 0.0, 4.2, 1.8, 1.5)]);
         let ground = GroundGrid::new(&cloud.x, &cloud.y, &cloud.z, &semantic, &classes());
         let taken: std::collections::HashSet<u32> = members[0].iter().copied().collect();
-        let free: Vec<u32> = (0..cloud.x.len() as u32).filter(|i| !taken.contains(i)).collect();
-        assert!(car_shaped(&cloud, &free, &ground, &ground, 0.3, 5).is_empty());
+        let among: Vec<u32> = (0..cloud.x.len() as u32).filter(|i| !taken.contains(i)).collect();
+        assert!(car_shaped(&cloud, &among, &ground, &ground, 0.3, 5).is_empty());
     }
 }
