@@ -813,6 +813,39 @@ fn car_shaped_groups_complete_a_far_car_called_pole_in_part_and_box_one_called_v
 }
 
 #[test]
+fn a_far_car_seen_front_on_with_no_ground_near_is_boxed_from_its_face_across_the_bonnet() {
+    use lidarflow::detect::BoxSource;
+    let classes = lidarflow::ClassTable::default();
+    let (car, vegetation, road) = (
+        classes.id("car").unwrap(),
+        classes.id("vegetation").unwrap(),
+        classes.id("road").unwrap(),
+    );
+    // An oncoming car 70 m ahead, as the far scan lines see it: four points on
+    // its front face low down, and nine on its windscreen a bonnet's length
+    // (1.3 m) behind; the bonnet between them is never hit. The network calls
+    // it vegetation at car probability 0.02.
+    let truth = boxed([70.0, 1.75, 0.78], [4.2, 1.8, 1.55], std::f32::consts::PI);
+    let face = truth.center[0] - truth.size[0] / 2.0;
+    let mut scene = LeaningScene::default();
+    for y in [0.9, 1.45, 2.05, 2.6] {
+        scene.push([face, y, 0.5], vegetation, 1, 0.02);
+    }
+    for k in 0..9 {
+        scene.push([face + 1.3, 0.95 + 0.2 * k as f32, 1.3], vegetation, 1, 0.02);
+    }
+    // Ground near the sensor and 25 m beyond the car, none within 10 m of it.
+    scene.road([0.0, -5.0], road, 2, 0.0);
+    scene.road([95.0, -5.0], road, 3, 0.0);
+    let (boxes, _) = scene.detect_with(2.0, BoxSource::Fitted, true);
+    let cars: Vec<&Box3> = boxes.iter().filter(|b| b.class == car).collect();
+    assert_eq!(cars.len(), 1, "{boxes:?}");
+    // The windscreen's row alone, grown to a car from its own near side, overlaps by 0.48.
+    let iou = bev_iou(cars[0], &truth);
+    assert!(iou > 0.8, "grown from the front face: IoU {iou}, {:?}", cars[0]);
+}
+
+#[test]
 fn a_far_car_of_a_dozen_points_is_not_stretched_by_one_stray_road_point() {
     // A car 50 m ahead, end-on: the sensor sees its rear face, three scan lines
     // of four points; and one road point 1.5 m in front that the network called car.

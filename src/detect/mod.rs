@@ -310,8 +310,8 @@ fn car_shaped_candidates(
             }
         })
     };
-    let (cell, reach) = shapes::COARSE_GROUND;
-    let coarse = GroundGrid::with_cells(&p.x, &p.y, &p.z, semantic, classes, cell, reach);
+    let coarse = shapes::COARSE_GROUND
+        .map(|(cell, reach)| GroundGrid::with_cells(&p.x, &p.y, &p.z, semantic, classes, cell, reach));
     // Only far points: near the sensor the network calls its cars, and the
     // grouping of every point would cost more than the rest of `detect`.
     let far: Vec<u32> = (0..p.len() as u32)
