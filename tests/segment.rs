@@ -86,8 +86,10 @@ fn the_shipped_detection_model_boxes_the_cars_of_a_held_out_drive_from_its_votes
         format!("rerun.save={}", dir.path().join("r.rrd").display()),
         "segment.model=models/sim-range-det-20".into(),
         "detect.boxes=learned".into(),
-        // The head's boxes alone, without the candidates of the classes' scores.
+        // The head's boxes alone, without the candidates of the classes' scores
+        // or of the car-shaped groups.
         "detect.candidates=2".into(),
+        "detect.shapes=false".into(),
     ])
     .unwrap();
     assert!(report.error.is_none(), "{:?}", report.error);
