@@ -64,19 +64,54 @@ impl GroundGrid {
         Self::with_dense_limit([x, y, z], semantic, classes, CELL, REACH, MAX_DENSE_CELLS)
     }
 
-    /// The same with cells of side `cell` metres, read `reach` cells around a
-    /// point: a coarse grid knows the ground under far objects, between whose
-    /// scan lines a fine one holds no ground point.
-    pub fn with_cells(
-        x: &[f32],
-        y: &[f32],
-        z: &[f32],
-        semantic: &[u16],
-        classes: &ClassTable,
-        cell: f32,
-        reach: i32,
-    ) -> Self {
-        Self::with_dense_limit([x, y, z], semantic, classes, cell, reach, MAX_DENSE_CELLS)
+    /// The same ground in cells of side `cell` metres (a whole multiple of
+    /// this grid's), read `reach` cells around a point: a coarse grid knows
+    /// the ground under far objects, between whose scan lines a fine one holds
+    /// no ground point. Summed from this grid's cells, not from the points:
+    /// a pass over the cells costs a fraction of one over the sweep.
+    pub fn coarsened(&self, cell: f32, reach: i32) -> Self {
+        let factor = (cell / self.cell).round() as i32;
+        assert!(
+            factor >= 1 && factor as f32 * self.cell == cell,
+            "a coarse ground cell of {cell} m holds no whole number of {} m cells",
+            self.cell
+        );
+        let coarse = |(cx, cy): (i32, i32)| (cx.div_euclid(factor), cy.div_euclid(factor));
+        let cells = match &self.cells {
+            Cells::Dense { origin, size, sums } => {
+                let lo = coarse(*origin);
+                let hi = coarse((origin.0 + size.0 - 1, origin.1 + size.1 - 1));
+                let (w, h) = (hi.0 - lo.0 + 1, hi.1 - lo.1 + 1);
+                let mut coarse_sums = vec![(0f32, 0u32); w as usize * h as usize];
+                for i in 0..size.0 {
+                    for j in 0..size.1 {
+                        let (s, n) = sums[i as usize * size.1 as usize + j as usize];
+                        if n == 0 {
+                            continue;
+                        }
+                        let (ci, cj) = coarse((origin.0 + i, origin.1 + j));
+                        let c = &mut coarse_sums[(ci - lo.0) as usize * h as usize + (cj - lo.1) as usize];
+                        c.0 += s;
+                        c.1 += n;
+                    }
+                }
+                Cells::Dense {
+                    origin: lo,
+                    size: (w, h),
+                    sums: coarse_sums,
+                }
+            }
+            Cells::Sparse(map) => {
+                let mut coarse_map: FxHashMap<(i32, i32), (f32, u32)> = FxHashMap::default();
+                for (&c, &(s, n)) in map {
+                    let c = coarse_map.entry(coarse(c)).or_default();
+                    c.0 += s;
+                    c.1 += n;
+                }
+                Cells::Sparse(coarse_map)
+            }
+        };
+        Self { cells, cell, reach }
     }
 
     fn with_dense_limit(
@@ -158,6 +193,37 @@ impl GroundGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Road points spread over 120 m at varied heights: each coarsened grid
+    /// (5 m and 40 m cells from the 1 m one, dense and sparse) reads the same
+    /// ground heights as a grid built with those cells from the points.
+    #[test]
+    fn a_coarsened_grid_reads_as_one_built_from_the_points_with_its_cells() {
+        let classes = ClassTable::default();
+        let road = classes.id("road").unwrap();
+        let mut rng = crate::rng::Rng::new(3, 0);
+        let n = 2_000;
+        let x: Vec<f32> = (0..n).map(|_| rng.range(-60.0, 60.0)).collect();
+        let y: Vec<f32> = (0..n).map(|_| rng.range(-60.0, 60.0)).collect();
+        let z: Vec<f32> = (0..n).map(|_| rng.range(-2.0, 1.0)).collect();
+        let semantic = vec![road; n];
+        for limit in [MAX_DENSE_CELLS, 1] {
+            let fine = GroundGrid::with_dense_limit([&x, &y, &z], &semantic, &classes, CELL, REACH, limit);
+            for (cell, reach) in [(5.0, 2), (40.0, 1)] {
+                let coarse = fine.coarsened(cell, reach);
+                let direct = GroundGrid::with_dense_limit([&x, &y, &z], &semantic, &classes, cell, reach, limit);
+                assert_eq!(coarse.cell(), cell);
+                for k in 0..400 {
+                    let (px, py) = (-150.0 + 0.75 * k as f32, 97.0 - 0.5 * k as f32);
+                    let (a, b) = (coarse.height_near(px, py), direct.height_near(px, py));
+                    assert_eq!(a.is_some(), b.is_some(), "at ({px}, {py}), {cell} m cells");
+                    if let (Some(a), Some(b)) = (a, b) {
+                        assert!((a - b).abs() < 1e-4, "at ({px}, {py}), {cell} m cells: {a} against {b}");
+                    }
+                }
+            }
+        }
+    }
 
     /// Road points at known heights, a car's points that are not ground, and
     /// one road point 3 km off (a dense grid of 3,001 cells; with a limit of

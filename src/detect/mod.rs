@@ -289,7 +289,6 @@ const SHAPE_COMPLETES: usize = 30;
 /// probability over its points times its support.
 fn car_shaped_candidates(
     frame: &Frame,
-    semantic: &[u16],
     objects: &mut [instances::Instance],
     instance: &[u32],
     ground: &GroundGrid,
@@ -310,8 +309,7 @@ fn car_shaped_candidates(
             }
         })
     };
-    let coarse = shapes::COARSE_GROUND
-        .map(|(cell, reach)| GroundGrid::with_cells(&p.x, &p.y, &p.z, semantic, classes, cell, reach));
+    let coarse = shapes::COARSE_GROUND.map(|(cell, reach)| ground.coarsened(cell, reach));
     // Only far points: near the sensor the network calls its cars, and the
     // grouping of every point would cost more than the rest of `detect`.
     let far: Vec<u32> = (0..p.len() as u32)
@@ -388,9 +386,7 @@ pub fn annotate(frame: &mut Frame, config: &DetectConfig, classes: &ClassTable) 
     let ground = ground.as_ref();
     let (mut instance, mut objects) = instances_of_classes(p, fit_semantic, segment, config, classes);
     let shaped = match (config.shapes, ground) {
-        (true, Some(ground)) => {
-            car_shaped_candidates(frame, semantic, &mut objects, &instance, ground, config, classes)
-        }
+        (true, Some(ground)) => car_shaped_candidates(frame, &mut objects, &instance, ground, config, classes),
         _ => Vec::new(),
     };
     // Which objects hold points the network calls a thing, and which points it
