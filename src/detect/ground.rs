@@ -42,6 +42,9 @@ enum Cells {
     Sparse(FxHashMap<(i32, i32), (f32, u32)>),
 }
 
+/// A cell and its (sum of heights, points).
+type CellSum = ((i32, i32), (f32, u32));
+
 impl Cells {
     fn get(&self, (cx, cy): (i32, i32)) -> Option<(f32, u32)> {
         match self {
@@ -54,6 +57,54 @@ impl Cells {
                 (c.1 > 0).then_some(c)
             }
             Cells::Sparse(map) => map.get(&(cx, cy)).copied(),
+        }
+    }
+
+    /// The cells of the (cell, (sum of heights, points)) items `sums` gives
+    /// (called twice: extent, then sums; a cell may come more than once),
+    /// dense where their extent holds at most `max_dense` cells.
+    fn summed<I>(sums: impl Fn() -> I, max_dense: usize) -> Self
+    where
+        I: Iterator<Item = CellSum>,
+    {
+        let (lo, hi) = sums().fold(((i32::MAX, i32::MAX), (i32::MIN, i32::MIN)), |(lo, hi), (c, _)| {
+            ((lo.0.min(c.0), lo.1.min(c.1)), (hi.0.max(c.0), hi.1.max(c.1)))
+        });
+        let span = |a: i32, b: i32| (b as i64 - a as i64 + 1).max(0) as usize;
+        let (w, h) = (span(lo.0, hi.0), span(lo.1, hi.1));
+        if w.saturating_mul(h) <= max_dense {
+            let mut cells = vec![(0f32, 0u32); w * h];
+            for ((cx, cy), (s, n)) in sums() {
+                let c = &mut cells[(cx - lo.0) as usize * h + (cy - lo.1) as usize];
+                c.0 += s;
+                c.1 += n;
+            }
+            Cells::Dense {
+                origin: lo,
+                size: (w as i32, h as i32),
+                sums: cells,
+            }
+        } else {
+            let mut map: FxHashMap<(i32, i32), (f32, u32)> = FxHashMap::default();
+            for (c, (s, n)) in sums() {
+                let c = map.entry(c).or_default();
+                c.0 += s;
+                c.1 += n;
+            }
+            Cells::Sparse(map)
+        }
+    }
+
+    /// The cells holding ground points, with their (sum of heights, points).
+    fn occupied(&self) -> Box<dyn Iterator<Item = CellSum> + '_> {
+        match self {
+            Cells::Dense { origin, size, sums } => {
+                Box::new(sums.iter().enumerate().filter(|(_, c)| c.1 > 0).map(move |(k, &c)| {
+                    let (i, j) = (k as i32 / size.1, k as i32 % size.1);
+                    ((origin.0 + i, origin.1 + j), c)
+                }))
+            }
+            Cells::Sparse(map) => Box::new(map.iter().map(|(&c, &sum)| (c, sum))),
         }
     }
 }
@@ -77,40 +128,10 @@ impl GroundGrid {
             self.cell
         );
         let coarse = |(cx, cy): (i32, i32)| (cx.div_euclid(factor), cy.div_euclid(factor));
-        let cells = match &self.cells {
-            Cells::Dense { origin, size, sums } => {
-                let lo = coarse(*origin);
-                let hi = coarse((origin.0 + size.0 - 1, origin.1 + size.1 - 1));
-                let (w, h) = (hi.0 - lo.0 + 1, hi.1 - lo.1 + 1);
-                let mut coarse_sums = vec![(0f32, 0u32); w as usize * h as usize];
-                for i in 0..size.0 {
-                    for j in 0..size.1 {
-                        let (s, n) = sums[i as usize * size.1 as usize + j as usize];
-                        if n == 0 {
-                            continue;
-                        }
-                        let (ci, cj) = coarse((origin.0 + i, origin.1 + j));
-                        let c = &mut coarse_sums[(ci - lo.0) as usize * h as usize + (cj - lo.1) as usize];
-                        c.0 += s;
-                        c.1 += n;
-                    }
-                }
-                Cells::Dense {
-                    origin: lo,
-                    size: (w, h),
-                    sums: coarse_sums,
-                }
-            }
-            Cells::Sparse(map) => {
-                let mut coarse_map: FxHashMap<(i32, i32), (f32, u32)> = FxHashMap::default();
-                for (&c, &(s, n)) in map {
-                    let c = coarse_map.entry(coarse(c)).or_default();
-                    c.0 += s;
-                    c.1 += n;
-                }
-                Cells::Sparse(coarse_map)
-            }
-        };
+        let cells = Cells::summed(
+            || self.cells.occupied().map(|(c, sum)| (coarse(c), sum)),
+            MAX_DENSE_CELLS,
+        );
         Self { cells, cell, reach }
     }
 
@@ -130,34 +151,9 @@ impl GroundGrid {
         let ground_points = || {
             (0..x.len())
                 .filter(|&i| is_ground.get(semantic[i] as usize).copied().unwrap_or(false))
-                .map(|i| (cell_of(x[i], y[i]), z[i]))
+                .map(|i| (cell_of(x[i], y[i]), (z[i], 1)))
         };
-        let (lo, hi) = ground_points().fold(((i32::MAX, i32::MAX), (i32::MIN, i32::MIN)), |(lo, hi), (c, _)| {
-            ((lo.0.min(c.0), lo.1.min(c.1)), (hi.0.max(c.0), hi.1.max(c.1)))
-        });
-        let span = |a: i32, b: i32| (b as i64 - a as i64 + 1).max(0) as usize;
-        let (w, h) = (span(lo.0, hi.0), span(lo.1, hi.1));
-        let cells = if w.saturating_mul(h) <= max_dense {
-            let mut sums = vec![(0f32, 0u32); w * h];
-            for ((cx, cy), z) in ground_points() {
-                let c = &mut sums[(cx - lo.0) as usize * h + (cy - lo.1) as usize];
-                c.0 += z;
-                c.1 += 1;
-            }
-            Cells::Dense {
-                origin: lo,
-                size: (w as i32, h as i32),
-                sums,
-            }
-        } else {
-            let mut map: FxHashMap<(i32, i32), (f32, u32)> = FxHashMap::default();
-            for (c, z) in ground_points() {
-                let c = map.entry(c).or_default();
-                c.0 += z;
-                c.1 += 1;
-            }
-            Cells::Sparse(map)
-        };
+        let cells = Cells::summed(ground_points, max_dense);
         Self { cells, cell, reach }
     }
 
