@@ -162,6 +162,46 @@ mod tests {
         assert_eq!(in_place, whole.encode_to_vec());
     }
 
+    /// A cloud of several encoding blocks, with some points dropped at decode
+    /// and only some label columns present: every input point is written, each
+    /// value in place, absent labels as zeros over a buffer of 0xAA.
+    #[test]
+    fn labelled_points_are_written_whole_across_blocks_with_absent_labels_zero() {
+        let n = 700;
+        let mut points = PointCloud::with_capacity(n);
+        for i in 0..n {
+            points.push(i as f32, -(i as f32), 0.5 * i as f32, (i % 10) as f32 / 10.0);
+        }
+        let mut frame = Frame::new(3, 1_000, "velodyne", points);
+        frame.annotations.semantic = Some((0..n).map(|i| (i % 19) as u16 + 1).collect());
+        frame.annotations.segment = Some((0..n).map(|i| i as u32 * 3).collect());
+        frame.annotations.semantic_score = Some((0..n).map(|i| i as f32 / n as f32).collect());
+        let bytes = written_in_place(&frame, true);
+        let m = CloudFormat::Ros2
+            .decode(&bytes, &["semantic", "instance", "cluster", "segment"])
+            .unwrap();
+        assert_eq!(m.cloud.points.len(), n - 1, "point 0 is at the origin: a no-return");
+        let kept = m.cloud.layout.kept.as_ref().unwrap();
+        assert_eq!(kept[0], 1);
+        let column = |name: &str| &m.cloud.labels.iter().find(|(l, _)| l == name).unwrap().1;
+        for (w, &i) in kept.iter().enumerate() {
+            let i = i as usize;
+            assert_eq!(m.cloud.points.x[w], i as f32);
+            assert_eq!(m.cloud.points.y[w], -(i as f32));
+            assert_eq!(m.cloud.points.z[w], 0.5 * i as f32);
+            assert_eq!(m.cloud.points.intensity[w], (i % 10) as f32 / 10.0);
+            assert_eq!(column("semantic")[w], (i % 19) as u32 + 1);
+            assert_eq!(column("segment")[w], i as u32 * 3);
+            assert_eq!(column("instance")[w], 0);
+            assert_eq!(column("cluster")[w], 0);
+        }
+        // The score and the padding, straight from the bytes of the last point.
+        let cloud = ros::parse_pointcloud2_cdr(&bytes).unwrap();
+        let data = &cloud.packed.data[(n - 1) * LABELLED_POINT_STEP..];
+        assert_eq!(&data[26..28], &[0, 0]);
+        assert_eq!(f32::from_le_bytes(data[32..36].try_into().unwrap()), 699.0 / 700.0);
+    }
+
     #[test]
     fn laid_out_cdr_decodes_to_the_frame_it_came_from() {
         let frame = labelled_frame();

@@ -65,16 +65,92 @@ const INTENSITY: &[&str] = &["intensity", "i", "reflectance", "reflectivity"];
 /// Names under which per-point time is recorded.
 const TIME: &[&str] = &["t", "time", "timestamp", "time_offset"];
 
-macro_rules! read_as {
-    ($ty:ty, $bytes:expr, $big:expr) => {{
-        let b = $bytes;
-        if $big {
-            <$ty>::from_be_bytes(b.try_into().unwrap())
-        } else {
-            <$ty>::from_le_bytes(b.try_into().unwrap())
+/// A [`ColumnReader`] appending one field of every point to `$out`, through
+/// `from_float` (an f64) for float fields and `from_int` (an i64: exact for
+/// every PointCloud2 integer) for integer ones; the scalar type and byte order
+/// are matched once, not per point.
+macro_rules! column_reader {
+    ($packed:expr, $field:expr, $out:expr, |$f:ident| $from_float:expr, |$i:ident| $from_int:expr) => {{
+        let (big, o, out) = ($packed.big_endian, $field.offset, $out);
+        macro_rules! run {
+            ($ty:ty, $n:literal, $wide:ty, $x:ident, $e:expr) => {
+                if big {
+                    reader::<$n, _>(o, out, move |b| {
+                        let $x = <$ty>::from_be_bytes(b) as $wide;
+                        $e
+                    })
+                } else {
+                    reader::<$n, _>(o, out, move |b| {
+                        let $x = <$ty>::from_le_bytes(b) as $wide;
+                        $e
+                    })
+                }
+            };
+        }
+        match $field.scalar {
+            Scalar::F32 => run!(f32, 4, f64, $f, $from_float),
+            Scalar::F64 => run!(f64, 8, f64, $f, $from_float),
+            Scalar::U8 => run!(u8, 1, i64, $i, $from_int),
+            Scalar::I8 => run!(i8, 1, i64, $i, $from_int),
+            Scalar::U16 => run!(u16, 2, i64, $i, $from_int),
+            Scalar::I16 => run!(i16, 2, i64, $i, $from_int),
+            Scalar::U32 => run!(u32, 4, i64, $i, $from_int),
+            Scalar::I32 => run!(i32, 4, i64, $i, $from_int),
         }
     }};
 }
+
+/// Appends one field of a block of points to its column.
+type ColumnReader<'o> = Box<dyn FnMut(std::slice::ChunksExact<'_, u8>) + 'o>;
+
+/// A reader appending `read` of the `N` bytes at `offset` of each point to
+/// `out`. It writes into a column already at its full length (a loop over
+/// slices compiles tighter than `extend` does).
+fn reader<'o, const N: usize, T: Copy + Default + 'o>(
+    offset: usize,
+    out: &'o mut Vec<T>,
+    read: impl Fn([u8; N]) -> T + 'o,
+) -> ColumnReader<'o> {
+    let mut filled = out.len();
+    Box::new(move |points| {
+        let end = filled + points.len();
+        if out.len() < end {
+            out.resize(end, T::default());
+        }
+        for (value, p) in out[filled..end].iter_mut().zip(points) {
+            *value = read(p[offset..offset + N].try_into().expect("N bytes"));
+        }
+        filled = end;
+    })
+}
+
+/// A reader of a field as f32.
+fn f32_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut Vec<f32>) -> ColumnReader<'o> {
+    column_reader!(packed, field, out, |f| f as f32, |i| i as f32)
+}
+
+/// A reader of a field as f64 (per-point time needs the precision).
+fn f64_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut Vec<f64>) -> ColumnReader<'o> {
+    column_reader!(packed, field, out, |f| f, |i| i as f64)
+}
+
+/// A reader of an integer field as u32 (negative values clamp to 0).
+fn u32_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut Vec<u32>) -> ColumnReader<'o> {
+    column_reader!(packed, field, out, |f| f.max(0.0) as u32, |i| i.max(0) as u32)
+}
+
+/// A reader of the raw 4 bytes of a 4-byte field as u32 bits (packed colours).
+fn bits_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut Vec<u32>) -> ColumnReader<'o> {
+    if packed.big_endian {
+        reader(field.offset, out, u32::from_be_bytes)
+    } else {
+        reader(field.offset, out, u32::from_le_bytes)
+    }
+}
+
+/// Points per block of [`Packed::read_columns`]: a block of a 36-byte layout
+/// (9 KiB) stays in L1 while every column reads it.
+const READ_BLOCK: usize = 256;
 
 impl Packed<'_> {
     /// Check the geometry of the buffer and the fields against it.
@@ -131,70 +207,20 @@ impl Packed<'_> {
             .join(", ")
     }
 
-    /// Visit the bytes of every point, row by row, in input order.
-    fn for_each_point(&self, mut f: impl FnMut(&[u8])) {
+    /// Run every reader over the points block by block, in input order: one
+    /// pass over the buffer, each field read in its own tight loop (the scalar
+    /// type and byte order chosen before it), where a loop per field over the
+    /// whole buffer would read every cache line of it again.
+    fn read_columns(&self, readers: &mut [ColumnReader<'_>]) {
         let row_bytes = self.width * self.point_step;
         for r in 0..self.height {
             let row = &self.data[r * self.row_step..r * self.row_step + row_bytes];
-            for p in row.chunks_exact(self.point_step) {
-                f(p);
+            for block in row.chunks(READ_BLOCK * self.point_step) {
+                for read in readers.iter_mut() {
+                    read(block.chunks_exact(self.point_step));
+                }
             }
         }
-    }
-
-    /// One field of every point as f32.
-    fn column_f32(&self, field: &PackedField, out: &mut Vec<f32>) {
-        let (o, big) = (field.offset, self.big_endian);
-        macro_rules! run {
-            ($ty:ty, $n:expr) => {
-                self.for_each_point(|p| out.push(read_as!($ty, &p[o..o + $n], big) as f32))
-            };
-        }
-        match field.scalar {
-            Scalar::F32 => run!(f32, 4),
-            Scalar::F64 => run!(f64, 8),
-            Scalar::U8 => self.for_each_point(|p| out.push(p[o] as f32)),
-            Scalar::I8 => self.for_each_point(|p| out.push(p[o] as i8 as f32)),
-            Scalar::U16 => run!(u16, 2),
-            Scalar::I16 => run!(i16, 2),
-            Scalar::U32 => run!(u32, 4),
-            Scalar::I32 => run!(i32, 4),
-        }
-    }
-
-    /// One field of every point as f64 (per-point time needs the precision).
-    fn column_f64(&self, field: &PackedField) -> Vec<f64> {
-        let mut out = Vec::with_capacity(self.width * self.height);
-        let (o, big) = (field.offset, self.big_endian);
-        macro_rules! run {
-            ($ty:ty, $n:expr) => {
-                self.for_each_point(|p| out.push(read_as!($ty, &p[o..o + $n], big) as f64))
-            };
-        }
-        match field.scalar {
-            Scalar::F32 => run!(f32, 4),
-            Scalar::F64 => run!(f64, 8),
-            Scalar::U8 => self.for_each_point(|p| out.push(p[o] as f64)),
-            Scalar::I8 => self.for_each_point(|p| out.push(p[o] as i8 as f64)),
-            Scalar::U16 => run!(u16, 2),
-            Scalar::I16 => run!(i16, 2),
-            Scalar::U32 => run!(u32, 4),
-            Scalar::I32 => run!(i32, 4),
-        }
-        out
-    }
-
-    /// One integer field of every point as u32 (negative values clamp to 0).
-    fn column_u32(&self, field: &PackedField) -> Vec<u32> {
-        self.column_f64(field).into_iter().map(|v| v.max(0.0) as u32).collect()
-    }
-
-    /// The raw 4 bytes of a 4-byte field as u32 bits (packed colours).
-    fn column_bits(&self, field: &PackedField) -> Vec<u32> {
-        let mut out = Vec::with_capacity(self.width * self.height);
-        let (o, big) = (field.offset, self.big_endian);
-        self.for_each_point(|p| out.push(read_as!(u32, &p[o..o + 4], big)));
-        out
     }
 
     /// Decode into columns, dropping non-finite points and no-return points at
@@ -216,48 +242,72 @@ impl Packed<'_> {
         };
         let n = self.width * self.height;
         let mut cloud = PointCloud::with_capacity(n);
-        self.column_f32(fx, &mut cloud.x);
-        self.column_f32(fy, &mut cloud.y);
-        self.column_f32(fz, &mut cloud.z);
-        match self.field(INTENSITY) {
-            Some(f) => self.column_f32(f, &mut cloud.intensity),
-            None => cloud.intensity.resize(n, 0.0),
+        let intensity = self.field(INTENSITY);
+        let (ring, time) = (self.field(&["ring"]), self.field(TIME));
+        let rgba = self.field(&["rgb", "rgba"]).filter(|f| f.scalar.size() == 4);
+        let elongation = self.field(&["elongation"]);
+        let mut ring_column = Vec::new();
+        let mut time_column = Vec::new();
+        let mut rgba_column = Vec::new();
+        let mut elongation_column = Vec::new();
+        let mut labels: Vec<(String, &PackedField, Vec<u32>)> = label_fields
+            .iter()
+            .filter_map(|name| {
+                self.field(&[name])
+                    .map(|f| (name.to_string(), f, Vec::with_capacity(n)))
+            })
+            .collect();
+        {
+            let mut readers = vec![
+                f32_reader(self, fx, &mut cloud.x),
+                f32_reader(self, fy, &mut cloud.y),
+                f32_reader(self, fz, &mut cloud.z),
+            ];
+            if let Some(f) = intensity {
+                readers.push(f32_reader(self, f, &mut cloud.intensity));
+            }
+            if let Some(f) = ring {
+                readers.push(u32_reader(self, f, &mut ring_column));
+            }
+            if let Some(f) = time {
+                readers.push(f64_reader(self, f, &mut time_column));
+            }
+            if let Some(f) = rgba {
+                readers.push(bits_reader(self, f, &mut rgba_column));
+            }
+            if let Some(f) = elongation {
+                readers.push(f64_reader(self, f, &mut elongation_column));
+            }
+            readers.extend(labels.iter_mut().map(|(_, f, out)| u32_reader(self, f, out)));
+            self.read_columns(&mut readers);
         }
-        cloud.ring = self
-            .field(&["ring"])
-            .map(|f| self.column_u32(f).into_iter().map(|r| r as u16).collect());
-        cloud.time = self.field(TIME).map(|f| {
-            let t = self.column_f64(f);
+        if intensity.is_none() {
+            cloud.intensity = vec![0.0; n];
+        }
+        cloud.ring = ring.map(|_| ring_column.into_iter().map(|r| r as u16).collect());
+        cloud.time = time.map(|f| {
             // Integer stamps are nanoseconds; floats are seconds. Stored relative to the earliest point.
             let scale = if f.scalar.is_integer() { 1e-9 } else { 1.0 };
-            let t0 = t.iter().copied().fold(f64::INFINITY, f64::min);
-            t.iter().map(|&v| ((v - t0) * scale) as f32).collect()
+            let t0 = time_column.iter().copied().fold(f64::INFINITY, f64::min);
+            time_column.iter().map(|&v| ((v - t0) * scale) as f32).collect()
         });
-        cloud.rgba = self.field(&["rgb", "rgba"]).filter(|f| f.scalar.size() == 4).map(|f| {
-            let bits = self.column_bits(f);
+        cloud.rgba = rgba.map(|f| {
             if f.name == "rgb" {
-                bits.into_iter().map(|v| (v << 8) | 0xff).collect()
+                rgba_column.into_iter().map(|v| (v << 8) | 0xff).collect()
             } else {
-                bits.into_iter().map(|v| v.rotate_left(8)).collect() // ARGB -> RGBA
+                rgba_column.into_iter().map(|v| v.rotate_left(8)).collect() // ARGB -> RGBA
             }
         });
-        cloud.elongation = self
-            .field(&["elongation"])
-            .map(|f| self.column_f64(f).into_iter().map(|v| v as f32).collect());
-        let mut labels: Vec<(String, Vec<u32>)> = label_fields
-            .iter()
-            .filter_map(|name| self.field(&[name]).map(|f| (name.to_string(), self.column_u32(f))))
-            .collect();
+        cloud.elongation = elongation.map(|_| elongation_column.into_iter().map(|v| v as f32).collect());
+        let mut labels: Vec<(String, Vec<u32>)> = labels.into_iter().map(|(name, _, column)| (name, column)).collect();
 
-        let finite = |i: usize| {
-            let (x, y, z) = (cloud.x[i], cloud.y[i], cloud.z[i]);
-            x.is_finite()
-                && y.is_finite()
-                && z.is_finite()
-                && (options.keep_no_returns || x != 0.0 || y != 0.0 || z != 0.0)
-        };
+        let finite = |i: usize| kept_point(cloud.x[i], cloud.y[i], cloud.z[i], options.keep_no_returns);
+        // Without short-circuits, so that the check of a whole cloud vectorises.
+        let all_kept = (cloud.x.iter().zip(&cloud.y).zip(&cloud.z)).fold(true, |all, ((&x, &y), &z)| {
+            all & kept_point(x, y, z, options.keep_no_returns)
+        });
         let mut layout = InputLayout::identity(n);
-        if !(0..n).all(finite) {
+        if !all_kept {
             let kept: Vec<u32> = (0..n).filter(|&i| finite(i)).map(|i| i as u32).collect();
             layout.dropped = (0..n)
                 .filter(|&i| !finite(i))
@@ -291,6 +341,12 @@ impl Packed<'_> {
             labels,
         })
     }
+}
+
+/// Whether a decoded point joins the working cloud: finite, and off the origin
+/// unless no-return points are kept (`&` and `|`, not `&&`, so it vectorises).
+fn kept_point(x: f32, y: f32, z: f32, keep_no_returns: bool) -> bool {
+    x.is_finite() & y.is_finite() & z.is_finite() & (keep_no_returns | (x != 0.0) | (y != 0.0) | (z != 0.0))
 }
 
 /// The fields of the labelled cloud lidarflow writes: the input's x, y, z,
@@ -354,22 +410,52 @@ pub fn encode_labelled(frame: &Frame, labels: LabelSource<'_>, out: &mut [u8]) {
     let n = layout.input_points;
     assert_eq!(out.len(), n * LABELLED_POINT_STEP);
     let [x, y, z, intensity] = layout.input_columns(&frame.points);
-    let semantic = labels.semantic.map(|s| layout.scatter(s, 0));
-    let instance = labels.instance.map(|s| layout.scatter(s, 0));
-    let cluster = labels.cluster.map(|s| layout.scatter(s, 0));
-    let segment = labels.segment.map(|s| layout.scatter(s, 0));
-    let score = labels.semantic_score.map(|s| layout.scatter(s, 0.0));
-    for (i, p) in out.chunks_exact_mut(LABELLED_POINT_STEP).enumerate() {
-        p[0..4].copy_from_slice(&x[i].to_le_bytes());
-        p[4..8].copy_from_slice(&y[i].to_le_bytes());
-        p[8..12].copy_from_slice(&z[i].to_le_bytes());
-        p[12..16].copy_from_slice(&intensity[i].to_le_bytes());
-        p[16..20].copy_from_slice(&instance.as_ref().map_or(0, |v| v[i]).to_le_bytes());
-        p[20..24].copy_from_slice(&cluster.as_ref().map_or(0, |v| v[i]).to_le_bytes());
-        p[24..26].copy_from_slice(&semantic.as_ref().map_or(0, |v| v[i]).to_le_bytes());
-        p[26..28].fill(0);
-        p[28..32].copy_from_slice(&segment.as_ref().map_or(0, |v| v[i]).to_le_bytes());
-        p[32..36].copy_from_slice(&score.as_ref().map_or(0.0, |v| v[i]).to_le_bytes());
+    let (instance, cluster, segment) = (
+        labels.instance.map(|c| layout.scatter(c, 0)),
+        labels.cluster.map(|c| layout.scatter(c, 0)),
+        labels.segment.map(|c| layout.scatter(c, 0)),
+    );
+    let semantic = labels.semantic.map(|c| layout.scatter(c, 0));
+    let score = labels.semantic_score.map(|c| layout.scatter(c, 0.0));
+    // Each field written in its own tight loop over a block of points small
+    // enough to stay in L1: one loop over all nine columns keeps more pointers
+    // live than there are registers (1.7× slower, measured on KITTI 000000).
+    const BLOCK: usize = 256;
+    for (b, block) in out.chunks_mut(BLOCK * LABELLED_POINT_STEP).enumerate() {
+        let points = b * BLOCK..(b * BLOCK + BLOCK).min(n);
+        let coordinates = [&x, &y, &z, &intensity].map(|c| Some(&c[points.clone()]));
+        for (column, offset) in coordinates.into_iter().zip([0, 4, 8, 12]) {
+            put_field(block, offset, column, f32::to_le_bytes);
+        }
+        put_field(
+            block,
+            32,
+            score.as_deref().map(|c| &c[points.clone()]),
+            f32::to_le_bytes,
+        );
+        for (column, offset) in [(&instance, 16), (&cluster, 20), (&segment, 28)] {
+            put_field(
+                block,
+                offset,
+                column.as_deref().map(|c| &c[points.clone()]),
+                u32::to_le_bytes,
+            );
+        }
+        // u16, then 2 bytes of padding
+        let semantic = semantic.as_deref().map(|c| &c[points]);
+        put_field(block, 24, semantic, |v| u32::from(v).to_le_bytes());
+    }
+}
+
+/// Write `values` (zeros where the frame has none) as the 4 bytes at `offset`
+/// of consecutive labelled points.
+fn put_field<T: Copy>(points: &mut [u8], offset: usize, values: Option<&[T]>, bytes: impl Fn(T) -> [u8; 4]) {
+    let points = points.chunks_exact_mut(LABELLED_POINT_STEP);
+    match values {
+        Some(values) => points
+            .zip(values)
+            .for_each(|(p, &v)| p[offset..offset + 4].copy_from_slice(&bytes(v))),
+        None => points.for_each(|p| p[offset..offset + 4].fill(0)),
     }
 }
 
@@ -449,6 +535,83 @@ mod tests {
         assert_eq!(x[1].to_bits(), 0x7fc0_1234);
         assert_eq!(y[2], f32::INFINITY);
         assert_eq!(x[3], 7.0);
+    }
+
+    /// Every scalar type, both byte orders, rows with padding and rows longer
+    /// than a read block (so blocks end inside rows and rows inside blocks):
+    /// each decoded value against the one written for that point.
+    #[test]
+    fn every_scalar_type_decodes_across_blocks_and_rows() {
+        let (width, height) = (READ_BLOCK + 37, 3);
+        // x f64, y f32, z i32, intensity u8, ring u16, time i16, elongation f32,
+        // labels: "a" u32, "b" i8 (negative clamps to 0), "c" f64.
+        let fields = vec![
+            field("x", 0, Scalar::F64),
+            field("y", 8, Scalar::F32),
+            field("z", 12, Scalar::I32),
+            field("intensity", 16, Scalar::U8),
+            field("ring", 17, Scalar::U16),
+            field("t", 19, Scalar::I16),
+            field("elongation", 21, Scalar::F32),
+            field("a", 25, Scalar::U32),
+            field("b", 29, Scalar::I8),
+            field("c", 30, Scalar::F64),
+        ];
+        let (point_step, row_step) = (38, 38 * width + 5);
+        for big_endian in [false, true] {
+            let mut data = Vec::new();
+            for k in 0..width * height {
+                let i = k as i32;
+                let mut put = |bytes: &[u8]| {
+                    if big_endian {
+                        data.extend(bytes.iter().rev());
+                    } else {
+                        data.extend_from_slice(bytes);
+                    }
+                };
+                put(&(f64::from(i) + 0.5).to_le_bytes());
+                put(&(-(i as f32) - 0.25).to_le_bytes());
+                put(&(i - 1000).to_le_bytes());
+                put(&[(k % 251) as u8]);
+                put(&((k % 64) as u16).to_le_bytes());
+                put(&((k as i16) - 300).to_le_bytes());
+                put(&(i as f32 / 8.0).to_le_bytes());
+                put(&(k as u32 * 70_001).to_le_bytes());
+                put(&[((k % 200) as i16 - 100) as i8 as u8]);
+                put(&(f64::from(i) * 1.5).to_le_bytes());
+                if (k + 1) % width == 0 {
+                    data.extend_from_slice(&[0xAA; 5]);
+                }
+            }
+            let p = Packed {
+                fields: fields.clone(),
+                point_step,
+                row_step,
+                width,
+                height,
+                big_endian,
+                data: &data,
+            };
+            let d = p.decode(&["a", "b", "c"]).unwrap();
+            let n = width * height;
+            assert_eq!(d.layout.kept, None, "every point is finite and off the origin");
+            let c = &d.points;
+            for k in 0..n {
+                let i = k as i32;
+                assert_eq!(c.x[k], i as f32 + 0.5, "x of point {k}, big endian {big_endian}");
+                assert_eq!(c.y[k], -(i as f32) - 0.25);
+                assert_eq!(c.z[k], (i - 1000) as f32);
+                assert_eq!(c.intensity[k], (k % 251) as f32);
+                assert_eq!(c.ring.as_ref().unwrap()[k], (k % 64) as u16);
+                // i16 stamps are nanoseconds, relative to the earliest (-300).
+                assert!((c.time.as_ref().unwrap()[k] - k as f32 * 1e-9).abs() < 1e-12);
+                assert_eq!(c.elongation.as_ref().unwrap()[k], i as f32 / 8.0);
+                let label = |name: &str| &d.labels.iter().find(|(l, _)| l == name).unwrap().1;
+                assert_eq!(label("a")[k], k as u32 * 70_001);
+                assert_eq!(label("b")[k], ((k % 200) as i32 - 100).max(0) as u32);
+                assert_eq!(label("c")[k], (f64::from(i) * 1.5) as u32);
+            }
+        }
     }
 
     #[test]

@@ -42,8 +42,15 @@ pub fn shm_pool(session: &zenoh::Session) -> Option<ShmPool> {
 /// in place; a remote one gets it through the socket as usual), else into a `Vec`.
 pub fn labelled_payload(frame: &Frame, ros2: bool, pool: Option<&ShmPool>) -> ZBytes {
     let message = LabelledMessage::new(frame, ros2);
-    // GarbageCollect: reclaim buffers the subscribers have released, never block on a full pool.
-    let shared = pool.and_then(|p| p.alloc(message.len()).with_policy::<GarbageCollect>().wait().ok());
+    // Reclaim the buffers subscribers have released before allocating, so that
+    // the pool hands out the same few buffers, still in cache, instead of
+    // walking its whole size (Zenoh collects only when an allocation fails:
+    // each cloud was then written to, and read from, memory no cache held);
+    // GarbageCollect again if the pool is full, and never block.
+    let shared = pool.and_then(|p| {
+        p.garbage_collect();
+        p.alloc(message.len()).with_policy::<GarbageCollect>().wait().ok()
+    });
     match shared {
         Some(mut buffer) => {
             message.write(&mut buffer);
