@@ -2,6 +2,10 @@
 //! decoding by field name and type into the frame's columns, and encoding the
 //! labelled cloud lidarflow writes back.
 
+use std::ops::Range;
+
+use rayon::prelude::*;
+
 use super::scalar::Scalar;
 use crate::error::{Error, Result};
 use crate::frame::{Frame, InputLayout, PointCloud};
@@ -100,23 +104,19 @@ macro_rules! column_reader {
     }};
 }
 
-/// Appends one field of a block of points to its column.
-type ColumnReader<'o> = Box<dyn FnMut(std::slice::ChunksExact<'_, u8>) + 'o>;
+/// Writes one field of a block of points into its column, block after block.
+type ColumnReader<'o> = Box<dyn FnMut(std::slice::ChunksExact<'_, u8>) + Send + 'o>;
 
-/// A reader appending `read` of the `N` bytes at `offset` of each point to
-/// `out`. It writes into a column already at its full length (a loop over
-/// slices compiles tighter than `extend` does).
-fn reader<'o, const N: usize, T: Copy + Default + 'o>(
+/// A reader writing `read` of the `N` bytes at `offset` of each point into
+/// `out`, from its start: a loop over slices compiles tighter than `extend`.
+fn reader<'o, const N: usize, T: Send + 'o>(
     offset: usize,
-    out: &'o mut Vec<T>,
-    read: impl Fn([u8; N]) -> T + 'o,
+    out: &'o mut [T],
+    read: impl Fn([u8; N]) -> T + Send + 'o,
 ) -> ColumnReader<'o> {
-    let mut filled = out.len();
+    let mut filled = 0;
     Box::new(move |points| {
         let end = filled + points.len();
-        if out.len() < end {
-            out.resize(end, T::default());
-        }
         for (value, p) in out[filled..end].iter_mut().zip(points) {
             *value = read(p[offset..offset + N].try_into().expect("N bytes"));
         }
@@ -125,28 +125,31 @@ fn reader<'o, const N: usize, T: Copy + Default + 'o>(
 }
 
 /// A reader of a field as f32.
-fn f32_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut Vec<f32>) -> ColumnReader<'o> {
+fn f32_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut [f32]) -> ColumnReader<'o> {
     column_reader!(packed, field, out, |f| f as f32, |i| i as f32)
 }
 
 /// A reader of a field as f64 (per-point time needs the precision).
-fn f64_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut Vec<f64>) -> ColumnReader<'o> {
+fn f64_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut [f64]) -> ColumnReader<'o> {
     column_reader!(packed, field, out, |f| f, |i| i as f64)
 }
 
 /// A reader of an integer field as u32 (negative values clamp to 0).
-fn u32_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut Vec<u32>) -> ColumnReader<'o> {
+fn u32_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut [u32]) -> ColumnReader<'o> {
     column_reader!(packed, field, out, |f| f.max(0.0) as u32, |i| i.max(0) as u32)
 }
 
 /// A reader of the raw 4 bytes of a 4-byte field as u32 bits (packed colours).
-fn bits_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut Vec<u32>) -> ColumnReader<'o> {
+fn bits_reader<'o>(packed: &Packed<'_>, field: &PackedField, out: &'o mut [u32]) -> ColumnReader<'o> {
     if packed.big_endian {
         reader(field.offset, out, u32::from_be_bytes)
     } else {
         reader(field.offset, out, u32::from_le_bytes)
     }
 }
+
+/// Points below which a cloud is decoded, or encoded, on one thread.
+const PARALLEL_POINTS: usize = 16_384;
 
 /// Points per block of [`Packed::read_columns`]: a block of a 36-byte layout
 /// (9 KiB) stays in L1 while every column reads it.
@@ -207,19 +210,23 @@ impl Packed<'_> {
             .join(", ")
     }
 
-    /// Run every reader over the points block by block, in input order: one
-    /// pass over the buffer, each field read in its own tight loop (the scalar
-    /// type and byte order chosen before it), where a loop per field over the
-    /// whole buffer would read every cache line of it again.
-    fn read_columns(&self, readers: &mut [ColumnReader<'_>]) {
-        let row_bytes = self.width * self.point_step;
-        for r in 0..self.height {
-            let row = &self.data[r * self.row_step..r * self.row_step + row_bytes];
-            for block in row.chunks(READ_BLOCK * self.point_step) {
+    /// Run every reader over points `range` block by block, in input order:
+    /// one pass over that part of the buffer, each field read in its own tight
+    /// loop (the scalar type and byte order chosen before it), where a loop per
+    /// field over the whole buffer would read every cache line of it again.
+    fn read_columns(&self, range: Range<usize>, readers: &mut [ColumnReader<'_>]) {
+        let mut k = range.start;
+        while k < range.end {
+            let (row, column) = (k / self.width, k % self.width);
+            let count = (self.width - column).min(range.end - k);
+            let start = row * self.row_step + column * self.point_step;
+            let points = &self.data[start..start + count * self.point_step];
+            for block in points.chunks(READ_BLOCK * self.point_step) {
                 for read in readers.iter_mut() {
                     read(block.chunks_exact(self.point_step));
                 }
             }
+            k += count;
         }
     }
 
@@ -241,48 +248,75 @@ impl Packed<'_> {
             )));
         };
         let n = self.width * self.height;
-        let mut cloud = PointCloud::with_capacity(n);
+        let mut cloud = PointCloud::with_capacity(0);
         let intensity = self.field(INTENSITY);
         let (ring, time) = (self.field(&["ring"]), self.field(TIME));
         let rgba = self.field(&["rgb", "rgba"]).filter(|f| f.scalar.size() == 4);
         let elongation = self.field(&["elongation"]);
-        let mut ring_column = Vec::new();
-        let mut time_column = Vec::new();
-        let mut rgba_column = Vec::new();
-        let mut elongation_column = Vec::new();
+        // Every column at its full length (empty where the field is absent),
+        // written in parts, one per thread, each part's readers into their own
+        // slices of the columns.
+        let sized = |present: bool| if present { n } else { 0 };
+        cloud.x = vec![0.0; n];
+        cloud.y = vec![0.0; n];
+        cloud.z = vec![0.0; n];
+        cloud.intensity = vec![0.0; n];
+        let mut ring_column = vec![0u32; sized(ring.is_some())];
+        let mut time_column = vec![0f64; sized(time.is_some())];
+        let mut rgba_column = vec![0u32; sized(rgba.is_some())];
+        let mut elongation_column = vec![0f64; sized(elongation.is_some())];
         let mut labels: Vec<(String, &PackedField, Vec<u32>)> = label_fields
             .iter()
-            .filter_map(|name| {
-                self.field(&[name])
-                    .map(|f| (name.to_string(), f, Vec::with_capacity(n)))
-            })
+            .filter_map(|name| self.field(&[name]).map(|f| (name.to_string(), f, vec![0; n])))
             .collect();
         {
-            let mut readers = vec![
-                f32_reader(self, fx, &mut cloud.x),
-                f32_reader(self, fy, &mut cloud.y),
-                f32_reader(self, fz, &mut cloud.z),
-            ];
-            if let Some(f) = intensity {
-                readers.push(f32_reader(self, f, &mut cloud.intensity));
+            let part = n.div_ceil(rayon::current_num_threads()).max(PARALLEL_POINTS).max(1);
+            let (mut x, mut y, mut z) = (
+                cloud.x.chunks_mut(part),
+                cloud.y.chunks_mut(part),
+                cloud.z.chunks_mut(part),
+            );
+            let mut i = cloud.intensity.chunks_mut(part);
+            let mut ring_parts = ring_column.chunks_mut(part);
+            let mut time_parts = time_column.chunks_mut(part);
+            let mut rgba_parts = rgba_column.chunks_mut(part);
+            let mut elongation_parts = elongation_column.chunks_mut(part);
+            let mut label_parts: Vec<_> = labels.iter_mut().map(|(_, f, c)| (*f, c.chunks_mut(part))).collect();
+            fn next<'a, T>(parts: &mut std::slice::ChunksMut<'a, T>) -> &'a mut [T] {
+                parts.next().expect("one slice per part")
             }
-            if let Some(f) = ring {
-                readers.push(u32_reader(self, f, &mut ring_column));
-            }
-            if let Some(f) = time {
-                readers.push(f64_reader(self, f, &mut time_column));
-            }
-            if let Some(f) = rgba {
-                readers.push(bits_reader(self, f, &mut rgba_column));
-            }
-            if let Some(f) = elongation {
-                readers.push(f64_reader(self, f, &mut elongation_column));
-            }
-            readers.extend(labels.iter_mut().map(|(_, f, out)| u32_reader(self, f, out)));
-            self.read_columns(&mut readers);
-        }
-        if intensity.is_none() {
-            cloud.intensity = vec![0.0; n];
+            let parts: Vec<(Range<usize>, Vec<ColumnReader<'_>>)> = (0..n.div_ceil(part))
+                .map(|p| {
+                    let mut readers = vec![
+                        f32_reader(self, fx, next(&mut x)),
+                        f32_reader(self, fy, next(&mut y)),
+                        f32_reader(self, fz, next(&mut z)),
+                    ];
+                    let intensity_part = next(&mut i);
+                    if let Some(f) = intensity {
+                        readers.push(f32_reader(self, f, intensity_part));
+                    }
+                    if let Some(f) = ring {
+                        readers.push(u32_reader(self, f, next(&mut ring_parts)));
+                    }
+                    if let Some(f) = time {
+                        readers.push(f64_reader(self, f, next(&mut time_parts)));
+                    }
+                    if let Some(f) = rgba {
+                        readers.push(bits_reader(self, f, next(&mut rgba_parts)));
+                    }
+                    if let Some(f) = elongation {
+                        readers.push(f64_reader(self, f, next(&mut elongation_parts)));
+                    }
+                    for (f, parts) in label_parts.iter_mut() {
+                        readers.push(u32_reader(self, f, next(parts)));
+                    }
+                    (p * part..((p + 1) * part).min(n), readers)
+                })
+                .collect();
+            parts
+                .into_par_iter()
+                .for_each(|(range, mut readers)| self.read_columns(range, &mut readers));
         }
         cloud.ring = ring.map(|_| ring_column.into_iter().map(|r| r as u16).collect());
         cloud.time = time.map(|f| {
@@ -420,8 +454,11 @@ pub fn encode_labelled(frame: &Frame, labels: LabelSource<'_>, out: &mut [u8]) {
     // Each field written in its own tight loop over a block of points small
     // enough to stay in L1: one loop over all nine columns keeps more pointers
     // live than there are registers (1.7× slower, measured on KITTI 000000).
+    // Blocks in parallel: with the buffer in cache, packing is bound by the
+    // core, not by memory.
     const BLOCK: usize = 256;
-    for (b, block) in out.chunks_mut(BLOCK * LABELLED_POINT_STEP).enumerate() {
+    let blocks = out.par_chunks_mut(BLOCK * LABELLED_POINT_STEP).enumerate();
+    blocks.with_min_len(PARALLEL_POINTS / BLOCK).for_each(|(b, block)| {
         let points = b * BLOCK..(b * BLOCK + BLOCK).min(n);
         let coordinates = [&x, &y, &z, &intensity].map(|c| Some(&c[points.clone()]));
         for (column, offset) in coordinates.into_iter().zip([0, 4, 8, 12]) {
@@ -444,7 +481,7 @@ pub fn encode_labelled(frame: &Frame, labels: LabelSource<'_>, out: &mut [u8]) {
         // u16, then 2 bytes of padding
         let semantic = semantic.as_deref().map(|c| &c[points]);
         put_field(block, 24, semantic, |v| u32::from(v).to_le_bytes());
-    }
+    });
 }
 
 /// Write `values` (zeros where the frame has none) as the 4 bytes at `offset`
@@ -539,10 +576,23 @@ mod tests {
 
     /// Every scalar type, both byte orders, rows with padding and rows longer
     /// than a read block (so blocks end inside rows and rows inside blocks):
-    /// each decoded value against the one written for that point.
+    /// each decoded value against the one written for that point. Then a cloud
+    /// large enough to be read in parts, on three threads, whose parts end
+    /// inside rows.
     #[test]
-    fn every_scalar_type_decodes_across_blocks_and_rows() {
-        let (width, height) = (READ_BLOCK + 37, 3);
+    fn every_scalar_type_decodes_across_blocks_rows_and_parts() {
+        decode_every_scalar_type(READ_BLOCK + 37, 3);
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+        let (width, height): (usize, usize) = (13_000, 4);
+        let part = (width * height).div_ceil(3);
+        assert!(
+            part >= PARALLEL_POINTS && part % width != 0,
+            "three parts, ending inside rows"
+        );
+        pool.install(|| decode_every_scalar_type(width, height));
+    }
+
+    fn decode_every_scalar_type(width: usize, height: usize) {
         // x f64, y f32, z i32, intensity u8, ring u16, time i16, elongation f32,
         // labels: "a" u32, "b" i8 (negative clamps to 0), "c" f64.
         let fields = vec![
@@ -574,7 +624,7 @@ mod tests {
                 put(&(i - 1000).to_le_bytes());
                 put(&[(k % 251) as u8]);
                 put(&((k % 64) as u16).to_le_bytes());
-                put(&((k as i16) - 300).to_le_bytes());
+                put(&(((k % 20_000) as i16) - 300).to_le_bytes());
                 put(&(i as f32 / 8.0).to_le_bytes());
                 put(&(k as u32 * 70_001).to_le_bytes());
                 put(&[((k % 200) as i16 - 100) as i8 as u8]);
@@ -604,7 +654,7 @@ mod tests {
                 assert_eq!(c.intensity[k], (k % 251) as f32);
                 assert_eq!(c.ring.as_ref().unwrap()[k], (k % 64) as u16);
                 // i16 stamps are nanoseconds, relative to the earliest (-300).
-                assert!((c.time.as_ref().unwrap()[k] - k as f32 * 1e-9).abs() < 1e-12);
+                assert_eq!(c.time.as_ref().unwrap()[k], ((k % 20_000) as f64 * 1e-9) as f32);
                 assert_eq!(c.elongation.as_ref().unwrap()[k], i as f32 / 8.0);
                 let label = |name: &str| &d.labels.iter().find(|(l, _)| l == name).unwrap().1;
                 assert_eq!(label("a")[k], k as u32 * 70_001);
