@@ -202,7 +202,8 @@ pub fn run(frame: Frame, runs: usize, shm: bool) -> Result<String> {
          {:<48} {:>8.3} {:>8.3}\n\
          {:<48} {:>8.3} {:>8.3}\n\
          {peer}\
-         encode + decode add {:.3} ms to the labelled cloud ({:.3} ms encoded in place); goal: one hop under 1 ms\n",
+         one hop of the labelled cloud as the sink sends it (encoded in place): {:.3} ms p50, goal under 1 ms ({}); \
+         encoding and decoding add {:.3} ms to the payload's hop through a Vec, {:.3} ms in place\n",
         bytes as f64 / 1e6,
         LABELLED_POINT_STEP,
         "", "p50 ms", "p99 ms",
@@ -210,6 +211,8 @@ pub fn run(frame: Frame, runs: usize, shm: bool) -> Result<String> {
         "encode PointCloud2 + put + receive + decode", full50, full99,
         format!("the same, encoded in place{}", if in_place_shm { " (shared memory)" } else { "" }), direct50, direct99,
         format!("edge frame, processed ({:.2} MB): encode..decode", edge_bytes as f64 / 1e6), edge50, edge99,
+        direct50,
+        if direct50 < 1.0 { "met" } else { "not met" },
         full50 - raw50,
         direct50 - raw50,
     ))
