@@ -69,7 +69,7 @@ const INTENSITY: &[&str] = &["intensity", "i", "reflectance", "reflectivity"];
 /// Names under which per-point time is recorded.
 const TIME: &[&str] = &["t", "time", "timestamp", "time_offset"];
 
-/// A [`ColumnReader`] appending one field of every point to `$out`, through
+/// A [`ColumnReader`] writing one field of every point into `$out`, through
 /// `from_float` (an f64) for float fields and `from_int` (an i64: exact for
 /// every PointCloud2 integer) for integer ones; the scalar type and byte order
 /// are matched once, not per point.
@@ -248,7 +248,7 @@ impl Packed<'_> {
             )));
         };
         let n = self.width * self.height;
-        let mut cloud = PointCloud::with_capacity(0);
+        let mut cloud = PointCloud::default();
         let intensity = self.field(INTENSITY);
         let (ring, time) = (self.field(&["ring"]), self.field(TIME));
         let rgba = self.field(&["rgb", "rgba"]).filter(|f| f.scalar.size() == 4);
@@ -457,26 +457,16 @@ pub fn encode_labelled(frame: &Frame, labels: LabelSource<'_>, out: &mut [u8]) {
     // Blocks in parallel: with the buffer in cache, packing is bound by the
     // core, not by memory.
     const BLOCK: usize = 256;
+    let floats = [Some(&*x), Some(&*y), Some(&*z), Some(&*intensity), score.as_deref()];
+    let words = [instance.as_deref(), cluster.as_deref(), segment.as_deref()];
     let blocks = out.par_chunks_mut(BLOCK * LABELLED_POINT_STEP).enumerate();
     blocks.with_min_len(PARALLEL_POINTS / BLOCK).for_each(|(b, block)| {
         let points = b * BLOCK..(b * BLOCK + BLOCK).min(n);
-        let coordinates = [&x, &y, &z, &intensity].map(|c| Some(&c[points.clone()]));
-        for (column, offset) in coordinates.into_iter().zip([0, 4, 8, 12]) {
-            put_field(block, offset, column, f32::to_le_bytes);
+        for (column, offset) in floats.into_iter().zip([0, 4, 8, 12, 32]) {
+            put_field(block, offset, column.map(|c| &c[points.clone()]), f32::to_le_bytes);
         }
-        put_field(
-            block,
-            32,
-            score.as_deref().map(|c| &c[points.clone()]),
-            f32::to_le_bytes,
-        );
-        for (column, offset) in [(&instance, 16), (&cluster, 20), (&segment, 28)] {
-            put_field(
-                block,
-                offset,
-                column.as_deref().map(|c| &c[points.clone()]),
-                u32::to_le_bytes,
-            );
+        for (column, offset) in words.into_iter().zip([16, 20, 28]) {
+            put_field(block, offset, column.map(|c| &c[points.clone()]), u32::to_le_bytes);
         }
         // u16, then 2 bytes of padding
         let semantic = semantic.as_deref().map(|c| &c[points]);
