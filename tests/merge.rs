@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use lidarflow::frame::{ClassTable, ClusterStats, Frame, KnnGraph, PointCloud};
 use lidarflow::geometry::brute_knn;
 use lidarflow::merge::{
-    cluster_graph, grow, ClusterEdge, ClusterExtras, ClusterGraph, Combine, MergeConfig, Segmentation,
+    cluster_graph, grow, AbsorbRule, ClusterEdge, ClusterExtras, ClusterGraph, Combine, MergeConfig, Segmentation,
     SimilarityConfig, Term, Thresholds,
 };
 
@@ -183,6 +183,7 @@ const PAPER: Thresholds = Thresholds {
     merge: 1.25,
     seed: 1.5,
     absorb: 0,
+    absorb_by: AbsorbRule::Edges,
 };
 
 #[test]
@@ -211,7 +212,7 @@ fn merging_joins_exactly_the_neighbours_above_threshold() {
     let strict = Thresholds {
         merge: 1.5,
         seed: 1.6,
-        absorb: 0,
+        ..PAPER
     };
     let s = grow(&graph, &clusters, &extras, None, &colour_only(), strict);
     assert_eq!(s.of_cluster, vec![1, 1, 2, 3, 4]);
@@ -340,15 +341,24 @@ fn a_fragment_that_joined_another_still_too_small_goes_again() {
     assert_eq!(s.of_cluster, vec![1, 2, 2]);
 }
 
+/// `stats` with its centroid at height `z`.
+fn stats_at(size: u32, z: f32, label: u16) -> ClusterStats {
+    ClusterStats {
+        centroid: [0.0, 0.0, z],
+        ..stats(size, 0.5, label)
+    }
+}
+
 #[test]
 fn the_noisy_profile_merges_by_absorption_alone() {
-    // 1 and 2 look alike (S = 2) and touch; 3 (4 points, alike too) touches 2 most.
+    // 1 and 2 look alike (S = 2) and touch; 3 (4 points, alike too) touches 1
+    // most but lies at 2's height.
     let graph = ClusterGraph::from_edges(
         3,
-        vec![edge_of(1, 2, 9), edge_of(1, 3, 1), edge_of(2, 3, 4)],
-        vec![10, 13, 5],
+        vec![edge_of(1, 2, 9), edge_of(1, 3, 4), edge_of(2, 3, 1)],
+        vec![13, 10, 5],
     );
-    let clusters = [stats(40, 0.5, 0), stats(40, 0.5, 0), stats(4, 0.5, 0)];
+    let clusters = [stats_at(40, 0.0, 0), stats_at(40, 1.0, 0), stats_at(4, 0.9, 0)];
     let extras = [ClusterExtras::default(); 3];
     let outdoor = MergeConfig::outdoor();
     let s = grow(
@@ -362,7 +372,79 @@ fn the_noisy_profile_merges_by_absorption_alone() {
     assert_eq!(s.of_cluster, vec![1, 1, 1], "alike clusters merge outdoors");
     let noisy = MergeConfig::noisy();
     let s = grow(&graph, &clusters, &extras, None, &noisy.similarity, noisy.thresholds);
-    assert_eq!(s.of_cluster, vec![1, 2, 2], "only the fragment under 20 points moves");
+    assert_eq!(
+        s.of_cluster,
+        vec![1, 2, 2],
+        "only the fragment under 28 points moves, to its own height"
+    );
+}
+
+#[test]
+fn absorbing_by_height_takes_the_smallest_steps_first() {
+    // Ground 1 (z 0, 50 points) and a bush 2 (z 1.0, 50 points) beside it;
+    // fragment 3 (z 0.1, 3 points) touches the bush on 6 edges and the ground
+    // on 2; fragment 4 (z 0.15, 2 points) touches 3 and, once, the bush.
+    let graph = ClusterGraph::from_edges(
+        4,
+        vec![
+            edge_of(1, 2, 9),
+            edge_of(1, 3, 2),
+            edge_of(2, 3, 6),
+            edge_of(2, 4, 1),
+            edge_of(3, 4, 3),
+        ],
+        vec![11, 16, 11, 4],
+    );
+    let clusters = [
+        stats_at(50, 0.0, 0),
+        stats_at(50, 1.0, 0),
+        stats_at(3, 0.1, 0),
+        stats_at(2, 0.15, 0),
+    ];
+    let extras = [ClusterExtras::default(); 4];
+    // No merging by similarity, as in the noisy profile: only absorption moves.
+    let by = |absorb_by| Thresholds {
+        absorb: 10,
+        absorb_by,
+        ..MergeConfig::noisy().thresholds
+    };
+    let height = by(AbsorbRule::Height { normal_weight: 0.1 });
+    // The edge count sends both fragments into the bush.
+    let s = grow(&graph, &clusters, &extras, None, &colour_only(), by(AbsorbRule::Edges));
+    assert_eq!(s.of_cluster, vec![1, 2, 2, 2]);
+    // By height, 3 and 4 join first (step 0.05), the pair (5 points) is still
+    // under 10 and joins the ground (0.1) before the bush (0.85, 0.9); the
+    // ground and the bush are both large enough and stay apart.
+    let s = grow(&graph, &clusters, &extras, None, &colour_only(), height);
+    assert_eq!(s.of_cluster, vec![1, 2, 1, 1]);
+    // The normals count too: at 0.1 m per unit of 1 − |cos|, a boundary where
+    // the normals disagree (cos 0) costs 0.1 m more, so a ground edge at step
+    // 0.1 that crosses a crease loses to a bush edge at step 0.15.
+    let creased = ClusterGraph::from_edges(
+        3,
+        vec![
+            ClusterEdge {
+                mean_cos: 0.0,
+                ..edge_of(1, 3, 1)
+            },
+            edge_of(2, 3, 1),
+        ],
+        vec![1, 1, 2],
+    );
+    let clusters = [stats_at(50, 0.0, 0), stats_at(50, 0.25, 0), stats_at(3, 0.1, 0)];
+    let s = grow(&creased, &clusters, &extras[..3], None, &colour_only(), height);
+    assert_eq!(s.of_cluster, vec![1, 2, 2]);
+    // A clicked fragment never joins a segment of another class: it takes the
+    // next smallest step instead.
+    let clusters = [
+        stats_at(50, 0.0, 9),
+        stats_at(50, 1.0, 0),
+        stats_at(3, 0.1, 11),
+        stats_at(2, 0.15, 0),
+    ];
+    let s = grow(&graph, &clusters, &extras, None, &colour_only(), height);
+    assert_eq!(s.of_cluster, vec![1, 2, 2, 2]);
+    assert_eq!(s.labels, vec![9, 11]);
 }
 
 #[test]

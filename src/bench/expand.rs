@@ -7,7 +7,7 @@ use std::time::Instant;
 use super::median;
 use lidarflow::cluster::{expand, ExpandConfig};
 use lidarflow::error::Result;
-use lidarflow::eval::{pseudo_label_quality, purity};
+use lidarflow::eval::{pseudo_label_quality, segment_purity};
 use lidarflow::frame::{ClassTable, Frame};
 use lidarflow::geometry::{annotate, GeometryConfig};
 use lidarflow::sim::{SimConfig, Simulator};
@@ -18,11 +18,12 @@ use lidarflow::weak_labels::LabelCount;
 pub struct Quality {
     /// Clusters per frame (mean).
     pub clusters: f64,
-    /// Share of points whose cluster's majority class is theirs.
+    /// Share of the points with a truth class whose cluster's majority class is theirs
+    /// (unlabelled truth left out, as in `lidarflow eval`).
     pub class_purity: f64,
-    /// Share of points whose cluster's majority instance is theirs.
+    /// The same for the truth instances.
     pub instance_purity: f64,
-    /// Share of points with a pseudo label.
+    /// Share of the points with a truth class that have a pseudo label.
     pub coverage: f64,
     /// Share of pseudo-labelled points labelled correctly.
     pub precision: f64,
@@ -70,14 +71,16 @@ pub fn evaluate(frames: &[Frame], config: ExpandConfig) -> Quality {
         );
         times.push(t.elapsed().as_secs_f64() * 1e3);
         let truth = f.truth.as_ref().unwrap();
-        let semantic: Vec<u32> = truth.semantic.as_ref().unwrap().iter().map(|&c| c as u32).collect();
-        let n = f.len();
-        points += n;
-        cp += purity(&e.cluster, &semantic) * n as f64;
-        ip += purity(&e.cluster, truth.instance.as_ref().unwrap()) * n as f64;
-        let (c, p) = pseudo_label_quality(&e.pseudo_labels, truth.semantic.as_ref().unwrap());
-        cov += c * n as f64;
-        prec += p * n as f64;
+        let semantic = truth.semantic.as_ref().unwrap();
+        // Unlabelled truth is left out, as `lidarflow eval` leaves it out.
+        let pure = segment_purity(&e.cluster, semantic, truth.instance.as_ref().unwrap());
+        let n = pure.points as f64;
+        points += pure.points;
+        cp += pure.class * n;
+        ip += pure.instance * n;
+        let (c, p) = pseudo_label_quality(&e.pseudo_labels, semantic);
+        cov += c * n;
+        prec += p * n;
         q.clusters += e.clusters() as f64 / frames.len() as f64;
     }
     let n = points as f64;

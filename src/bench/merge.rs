@@ -12,10 +12,12 @@ use super::median;
 use lidarflow::cluster::ExpandConfig;
 use lidarflow::convert::kitti::{read_semantic_labels, read_velodyne, without_no_returns};
 use lidarflow::error::{Error, Result};
-use lidarflow::eval::{pseudo_label_quality, purity, Confusion};
+use lidarflow::eval::{pseudo_label_quality, segment_purity, Confusion};
 use lidarflow::frame::{ClassTable, Frame, GroundTruth};
 use lidarflow::geometry::GeometryConfig;
-use lidarflow::merge::{cluster_graph, ClusterExtras, MergeConfig, Pair, Term, Thresholds};
+use lidarflow::merge::{
+    cluster_graph, AbsorbRule, ClusterExtras, MergeConfig, Pair, Term, Thresholds, HEIGHT_NORMAL_WEIGHT,
+};
 use lidarflow::rng::Rng;
 use lidarflow::sim::{SimConfig, Simulator};
 use lidarflow::weak_labels::{sample_weak_labels, LabelCount};
@@ -51,9 +53,10 @@ pub struct Quality {
     pub segments: f64,
     /// Points per segment (mean over frames).
     pub segment_size: f64,
-    /// Share of points whose segment's majority class is theirs.
+    /// Share of the points with a truth class whose segment's majority class is theirs
+    /// (unlabelled truth left out, as in `lidarflow eval`).
     pub class_purity: f64,
-    /// Share of points whose segment's majority instance is theirs.
+    /// The same for the truth instances.
     pub instance_purity: f64,
     /// Pseudo-label coverage and precision of the expansion.
     pub before: (f64, f64),
@@ -194,18 +197,19 @@ pub fn evaluate(frames: &[Frame], config: &MergeConfig) -> Result<Quality> {
         let (Some(semantic), Some(instance)) = (&truth.semantic, &truth.instance) else {
             continue;
         };
-        truth_points += n;
-        let segment = a.segment.as_ref().expect("merge sets segments");
-        let classes32: Vec<u32> = semantic.iter().map(|&c| c as u32).collect();
-        cp += purity(segment, &classes32) * n as f64;
-        ip += purity(segment, instance) * n as f64;
+        // Unlabelled truth is left out of every figure, as `lidarflow eval` leaves it out.
+        let pure = segment_purity(a.segment.as_ref().expect("merge sets segments"), semantic, instance);
+        let scored = pure.points as f64;
+        truth_points += pure.points;
+        cp += pure.class * scored;
+        ip += pure.instance * scored;
         let (c, p) = pseudo_label_quality(&before, semantic);
-        cb += c * n as f64;
-        pb += p * n as f64;
+        cb += c * scored;
+        pb += p * scored;
         let pseudo = a.pseudo_labels.as_ref().unwrap();
         let (c, p) = pseudo_label_quality(pseudo, semantic);
-        ca += c * n as f64;
-        pa += p * n as f64;
+        ca += c * scored;
+        pa += p * scored;
         confusion.add(semantic, pseudo, 0);
         for w in &f.weak_labels {
             if let Some(n) = clicks.get_mut(w.class as usize) {
@@ -400,7 +404,12 @@ fn sweep(frames: &[Frame], labels: usize, name: &str, out: &mut String) -> Resul
             for absorb in [0, 5, 10, 20] {
                 let mut c = MergeConfig::outdoor();
                 c.similarity.terms = terms.to_vec();
-                c.thresholds = Thresholds { merge, seed, absorb };
+                c.thresholds = Thresholds {
+                    merge,
+                    seed,
+                    absorb,
+                    absorb_by: AbsorbRule::Edges,
+                };
                 let q = evaluate(frames, &c)?;
                 let names: Vec<&str> = terms.iter().map(|t| t.name()).collect();
                 let label = format!("{name} {} {merge}/{seed} a{absorb}", names.join("+"));
@@ -412,20 +421,33 @@ fn sweep(frames: &[Frame], labels: usize, name: &str, out: &mut String) -> Resul
 }
 
 /// The noisy profile's sweep on the off-road tuning sequences: expansion
-/// angles, and the size under which fragments are absorbed, with no merging
-/// by similarity.
+/// angles, the size under which fragments are absorbed and the rule that
+/// absorbs them, with no merging by similarity.
 fn noisy_sweep(root: &Path, out: &mut String) -> Result<()> {
-    for angle_deg in [1.0, 1.5, 2.2, 3.0, 10.0] {
+    let rules = [
+        ("edges", AbsorbRule::Edges, [10, 15, 20, 25, 30]),
+        (
+            "height",
+            AbsorbRule::Height {
+                normal_weight: HEIGHT_NORMAL_WEIGHT,
+            },
+            [20, 24, 26, 28, 30],
+        ),
+    ];
+    for angle_deg in [1.0, 1.5, 2.2, 3.0, 5.0, 10.0, 15.0] {
         let expand = ExpandConfig {
             angle_deg,
             ..ExpandConfig::NOISY
         };
         let frames = offroad_frames(root, &OFFROAD_TUNING, 20, expand)?;
-        for absorb in [10, 15, 20, 25, 30] {
-            let mut c = MergeConfig::noisy();
-            c.thresholds.absorb = absorb;
-            let q = evaluate(&frames, &c)?;
-            out.push_str(&row(&format!("offroad noisy {angle_deg}° a{absorb}"), 20, &q));
+        for (name, rule, sizes) in rules {
+            for absorb in sizes {
+                let mut c = MergeConfig::noisy();
+                c.thresholds.absorb = absorb;
+                c.thresholds.absorb_by = rule;
+                let q = evaluate(&frames, &c)?;
+                out.push_str(&row(&format!("offroad noisy {angle_deg}° {name} a{absorb}"), 20, &q));
+            }
         }
     }
     Ok(())

@@ -48,13 +48,13 @@ impl ExpandConfig {
         k: 8,
     };
     /// Real sweeps whose normals are too noisy for the merge's terms, tuned on
-    /// the real off-road sensor's sequences 01-03 (`lidarflow bench merge
-    /// --tune`): γ = 1°, so that clusters stay within one class (wider angles
-    /// leak ground into vegetation, and wider normal neighbourhoods only
-    /// smooth across the boundary), and `merge`'s noisy profile gathers the
-    /// fragments this leaves.
+    /// the real off-road sensor's sequences 01-03 together with `merge`'s
+    /// noisy profile, which gathers the fragments this leaves (`lidarflow bench
+    /// merge --tune`): γ = 5°. Of the angles swept (1° to 15°), it gave the
+    /// largest segments at class purity ≥ 0.955 with pseudo-label precision
+    /// ≥ 0.95; 15° leaks ground into vegetation.
     pub const NOISY: ExpandConfig = ExpandConfig {
-        angle_deg: 1.0,
+        angle_deg: 5.0,
         curvature: 0.10,
         seed_fraction: 0.002,
         k: 8,

@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use super::boxes::{average_precision, recall_by_points, share_found, BoxFrame, Overlap, RecallBand};
 use super::instances::{masks_from_ids, mean_ap, InstanceMask};
-use super::{purity, Confusion};
+use super::{segment_purity, Confusion};
 use crate::error::{Error, Result};
 use crate::frame::{ClassTable, Frame};
 use crate::io::mcap_reader::{McapReader, ReadOptions};
@@ -286,13 +286,10 @@ pub fn evaluate_frames(
             .filter(|(t, p)| **p != 0 && t == p)
             .count() as u64;
         if let Some(segment) = p.annotations.segment.as_deref().filter(|s| s.iter().any(|&v| v != 0)) {
-            let seg: Vec<u32> = kept.iter().map(|&i| segment[i]).collect();
-            let cls: Vec<u32> = truth_kept.iter().map(|&c| c as u32).collect();
-            let truth_instance = gt.instance.as_deref().unwrap_or(&zeros32);
-            let inst: Vec<u32> = kept.iter().map(|&i| truth_instance[i]).collect();
-            class_pure += purity(&seg, &cls) * kept.len() as f64;
-            instance_pure += purity(&seg, &inst) * kept.len() as f64;
-            segment_points += kept.len() as u64;
+            let pure = segment_purity(segment, truth_semantic, gt.instance.as_deref().unwrap_or(&zeros32));
+            class_pure += pure.class * pure.points as f64;
+            instance_pure += pure.instance * pure.points as f64;
+            segment_points += pure.points as u64;
             segments += segment.iter().filter(|&&s| s != 0).collect::<HashSet<_>>().len();
             segment_frames += 1;
         }

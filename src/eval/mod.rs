@@ -37,16 +37,51 @@ pub fn purity(cluster: &[u32], truth: &[u32]) -> f64 {
     majority_total as f64 / cluster.len() as f64
 }
 
+/// Class and instance purity of a segmentation, over the points whose truth
+/// class is known.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SegmentPurity {
+    /// Share of those points whose segment's majority class is theirs.
+    pub class: f64,
+    /// Share of those points whose segment's majority instance is theirs
+    /// (instance 0, stuff, counts as an instance value of its own).
+    pub instance: f64,
+    /// How many points were scored (truth class not 0).
+    pub points: usize,
+}
+
+/// [`purity`] of `segment` against the truth classes and instances, with the
+/// points whose truth class is 0 (unlabelled) left out, as everywhere in
+/// evaluation (SemanticKITTI's rule): a segment is not impure for holding
+/// points nobody labelled.
+pub fn segment_purity(segment: &[u32], semantic: &[u16], instance: &[u32]) -> SegmentPurity {
+    assert_eq!(segment.len(), semantic.len());
+    assert_eq!(segment.len(), instance.len());
+    let kept: Vec<usize> = (0..segment.len()).filter(|&i| semantic[i] != 0).collect();
+    let seg: Vec<u32> = kept.iter().map(|&i| segment[i]).collect();
+    let class: Vec<u32> = kept.iter().map(|&i| u32::from(semantic[i])).collect();
+    let inst: Vec<u32> = kept.iter().map(|&i| instance[i]).collect();
+    SegmentPurity {
+        class: purity(&seg, &class),
+        instance: purity(&seg, &inst),
+        points: kept.len(),
+    }
+}
+
 /// Coverage (share of points with a pseudo label, i.e. not 0) and precision
-/// (share of those whose pseudo label equals the truth).
+/// (share of those whose pseudo label equals the truth), over the points whose
+/// truth class is known: points with truth 0 (unlabelled) are left out of both,
+/// as [`segment_purity`] and `lidarflow eval` leave them out.
 pub fn pseudo_label_quality(pseudo: &[u16], truth: &[u16]) -> (f64, f64) {
     assert_eq!(pseudo.len(), truth.len());
-    let labelled = pseudo.iter().filter(|&&p| p != 0).count();
-    let correct = pseudo.iter().zip(truth).filter(|(&p, &t)| p != 0 && p == t).count();
-    let coverage = if pseudo.is_empty() {
+    let scored = || pseudo.iter().zip(truth).filter(|(_, &t)| t != 0);
+    let points = scored().count();
+    let labelled = scored().filter(|(&p, _)| p != 0).count();
+    let correct = scored().filter(|(&p, &t)| p != 0 && p == t).count();
+    let coverage = if points == 0 {
         0.0
     } else {
-        labelled as f64 / pseudo.len() as f64
+        labelled as f64 / points as f64
     };
     let precision = if labelled == 0 {
         0.0
@@ -134,6 +169,27 @@ mod tests {
         let truth = [1, 1, 2, 2, 3];
         let (c, p) = pseudo_label_quality(&pseudo, &truth);
         assert!((c - 0.6).abs() < 1e-12 && (p - 2.0 / 3.0).abs() < 1e-12);
+        // Points with unlabelled truth count in neither figure, labelled or not.
+        let (c, p) = pseudo_label_quality(&[0, 1, 1, 2, 0, 2, 0], &[1, 1, 2, 2, 3, 0, 0]);
+        assert!((c - 0.6).abs() < 1e-12 && (p - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(pseudo_label_quality(&[1, 2], &[0, 0]), (0.0, 0.0));
+    }
+
+    #[test]
+    fn segment_purity_leaves_unlabelled_truth_out() {
+        // Segment 1: classes 3 3 4 and two unlabelled points; segment 2: class 5 and one unlabelled.
+        let segment = [1, 1, 1, 1, 1, 2, 2];
+        let semantic = [3, 3, 4, 0, 0, 5, 0];
+        let instance = [7, 8, 8, 9, 9, 0, 0];
+        let p = segment_purity(&segment, &semantic, &instance);
+        assert_eq!(p.points, 4);
+        // Classes: majority 3 holds 2 of 3, class 5 holds 1 of 1 → 3/4.
+        assert!((p.class - 0.75).abs() < 1e-12);
+        // Instances of the scored points: 7 8 8 | 0 → 2 + 1 of 4.
+        assert!((p.instance - 0.75).abs() < 1e-12);
+        // Counted as a class, the unlabelled points would make it (2 + 1) / 7.
+        let all: Vec<u32> = semantic.iter().map(|&c| u32::from(c)).collect();
+        assert!((purity(&segment, &all) - 3.0 / 7.0).abs() < 1e-12);
     }
 
     #[test]

@@ -19,9 +19,32 @@ pub struct Thresholds {
     pub merge: f32,
     /// Condition 4: a neighbour at least this similar also grows it further (paper: 1.5).
     pub seed: f32,
-    /// A segment of fewer points joins the adjacent segment it shares the most
-    /// k-NN edges with (0 = never; the paper has no such step).
+    /// A segment of fewer points joins an adjacent one, chosen by `absorb_by`
+    /// (0 = never; the paper has no such step).
     pub absorb: u32,
+    /// How such a fragment picks the segment it joins.
+    pub absorb_by: AbsorbRule,
+}
+
+/// How a fragment too small to stand alone (a segment under
+/// [`Thresholds::absorb`] points) picks the segment it joins.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AbsorbRule {
+    /// The adjacent segment its clusters share the most k-NN edges with,
+    /// smallest fragment first.
+    Edges,
+    /// The adjacencies in order of how different their two clusters are,
+    /// least first, each joining its two segments while either is still under
+    /// the size: the minimum-size step of Felzenszwalb and Huttenlocher's graph
+    /// segmentation. The difference is the height step between the clusters'
+    /// centroids, plus `normal_weight` metres per unit of 1 − |cos| of the
+    /// normals across the boundary. On real ground a fragment so joins the
+    /// surface at its own height (the ground beside a bush rather than the
+    /// bush), where the edge count often picks the wrong side.
+    Height {
+        /// Metres of height step that a right angle between the normals counts as.
+        normal_weight: f32,
+    },
 }
 
 /// Segments of a frame's clusters.
@@ -154,12 +177,12 @@ impl UnionFind {
     }
 }
 
-/// Fragments too small to stand alone (segments under `absorb` points) join
-/// the neighbour their clusters touch most (PCL's region growing drops such
+/// [`AbsorbRule::Edges`]: fragments too small to stand alone (segments under
+/// `absorb` points) join the neighbour their clusters touch most (PCL's region growing drops such
 /// clusters; here they keep a segment). Smallest cluster first, in passes
 /// until none moves: a fragment that joined another one still too small goes
 /// again. Only clusters under `absorb` points can be in such a segment.
-fn absorb_fragments(graph: &ClusterGraph, stats: &[ClusterStats], sets: &mut UnionFind, absorb: u32) {
+fn absorb_by_edges(graph: &ClusterGraph, stats: &[ClusterStats], sets: &mut UnionFind, absorb: u32) {
     let mut points = vec![0u32; stats.len()];
     for (c, s) in stats.iter().enumerate() {
         points[sets.find(c as u32) as usize] += s.size;
@@ -197,6 +220,46 @@ fn absorb_fragments(graph: &ClusterGraph, stats: &[ClusterStats], sets: &mut Uni
             }
         }
         pending = still_small;
+    }
+}
+
+/// [`AbsorbRule::Height`]: see there. Adjacencies between two segments
+/// already large enough are left out before sorting (segments only grow, so
+/// they can never join); ties go in adjacency order, so the result does not
+/// depend on the sort.
+fn absorb_by_height(
+    graph: &ClusterGraph,
+    stats: &[ClusterStats],
+    sets: &mut UnionFind,
+    absorb: u32,
+    normal_weight: f32,
+) {
+    let mut points = vec![0u32; stats.len()];
+    for (c, s) in stats.iter().enumerate() {
+        points[sets.find(c as u32) as usize] += s.size;
+    }
+    let mut order: Vec<(u32, u32)> = Vec::new();
+    for (k, e) in graph.edges.iter().enumerate() {
+        let (a, b) = (e.a - 1, e.b - 1);
+        if points[sets.find(a) as usize] >= absorb && points[sets.find(b) as usize] >= absorb {
+            continue;
+        }
+        let step = (stats[a as usize].centroid[2] - stats[b as usize].centroid[2]).abs();
+        let difference = step + normal_weight * (1.0 - e.mean_cos).max(0.0);
+        // A non-negative float's bits sort as the float does.
+        order.push((difference.to_bits(), k as u32));
+    }
+    order.sort_unstable();
+    for (_, k) in order {
+        let e = &graph.edges[k as usize];
+        let (ra, rb) = (sets.find(e.a - 1), sets.find(e.b - 1));
+        if ra == rb || (points[ra as usize] >= absorb && points[rb as usize] >= absorb) {
+            continue;
+        }
+        let total = points[ra as usize] + points[rb as usize];
+        if sets.union(ra, rb) {
+            points[sets.find(ra) as usize] = total;
+        }
     }
 }
 
@@ -295,7 +358,12 @@ pub fn grow(
         }
     }
     if thresholds.absorb > 0 {
-        absorb_fragments(graph, stats, &mut sets, thresholds.absorb);
+        match thresholds.absorb_by {
+            AbsorbRule::Edges => absorb_by_edges(graph, stats, &mut sets, thresholds.absorb),
+            AbsorbRule::Height { normal_weight } => {
+                absorb_by_height(graph, stats, &mut sets, thresholds.absorb, normal_weight)
+            }
+        }
     }
     // Compact segment ids in order of the clusters' ids.
     let mut id_of_root = vec![0u32; n];

@@ -12,7 +12,7 @@ mod grow;
 mod similarity;
 
 pub use graph::{cluster_graph, ClusterEdge, ClusterGraph};
-pub use grow::{grow, Segmentation, Thresholds};
+pub use grow::{grow, AbsorbRule, Segmentation, Thresholds};
 pub use similarity::{
     appearance_agreement, boundary_term, color_term, continuity_term, iou_term, scale_term, seg_term, step_term,
     Appearance, ClusterExtras, Combine, Pair, SimilarityConfig, Term,
@@ -21,6 +21,12 @@ pub use similarity::{
 use crate::cluster::cluster_stats;
 use crate::error::{Error, Result};
 use crate::frame::{ClassTable, Frame, PointCloud};
+
+/// Metres of height step that a right angle between two clusters' normals
+/// counts as in [`AbsorbRule::Height`], as the noisy profile sets it (chosen on
+/// the off-road tuning sequences: 0.05-0.2 within 0.0005 purity of each other,
+/// 0 and 0.4 lower).
+pub const HEIGHT_NORMAL_WEIGHT: f32 = 0.1;
 
 /// Settings of the merge stage.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,6 +55,7 @@ impl MergeConfig {
                 merge: 1.25,
                 seed: 1.5,
                 absorb: 0,
+                absorb_by: AbsorbRule::Edges,
             },
             k: 16,
         }
@@ -67,6 +74,7 @@ impl MergeConfig {
                 merge: f32::INFINITY,
                 seed: f32::INFINITY,
                 absorb: 0,
+                absorb_by: AbsorbRule::Edges,
             },
             ..Self::outdoor()
         }
@@ -76,16 +84,23 @@ impl MergeConfig {
     /// tuned on the real off-road sensor's sequences 01-03 (`lidarflow bench
     /// merge --tune`): no merging by similarity, since no term separates
     /// classes there well enough to merge at purity 0.95 (the best, M_scale,
-    /// AUC 0.74; colour and step 0.50 and 0.47), and every segment under 20
-    /// points joins the neighbour it touches most. With γ = 1°
-    /// that gave class purity 0.952 at 50.5 points per segment on the tuning
-    /// sequences, the only setting of the sweep with both at the goal.
+    /// AUC 0.74; colour and step 0.50 and 0.47), and every segment under 28
+    /// points absorbed along the smallest height steps
+    /// ([`AbsorbRule::Height`], [`HEIGHT_NORMAL_WEIGHT`]). The choice: the
+    /// largest segments on the tuning sequences at class purity ≥ 0.955 (the
+    /// goal's 0.95 plus the 0.005 by which the sequences reported on fell
+    /// short of the tuning ones before) and pseudo-label precision ≥ 0.95:
+    /// purity 0.955 at 70 points per segment, precision 0.960. The edge-count
+    /// rule reached 0.955 at 61 points.
     pub fn noisy() -> Self {
         Self {
             thresholds: Thresholds {
                 merge: f32::INFINITY,
                 seed: f32::INFINITY,
-                absorb: 20,
+                absorb: 28,
+                absorb_by: AbsorbRule::Height {
+                    normal_weight: HEIGHT_NORMAL_WEIGHT,
+                },
             },
             ..Self::outdoor()
         }
@@ -117,6 +132,7 @@ impl MergeConfig {
                 merge: 1.5,
                 seed: 1.7,
                 absorb: 5,
+                absorb_by: AbsorbRule::Edges,
             },
             k: 8,
         }

@@ -23,7 +23,7 @@ pub(super) const SPEC: OpSpec = OpSpec {
     role: Role::Operator,
     summary: "Region expansion (the paper's Algorithm 1) over the geometry stage's graph: clusters, pseudo labels from the weak labels they hold, and per-cluster statistics.",
     params: &[
-        ParamSpec { name: "profile", kind: ParamKind::Choice(&["outdoor", "indoor", "noisy"]), default: ParamDefault::Value("\"outdoor\""), doc: "parameter set: indoor = the paper's 2.2° and 0.35; outdoor = tuned on simulated LiDAR; noisy = real sweeps with noisy normals, 1° (tuned on the real off-road sensor; with merge's noisy profile)" },
+        ParamSpec { name: "profile", kind: ParamKind::Choice(&["outdoor", "indoor", "noisy"]), default: ParamDefault::Value("\"outdoor\""), doc: "parameter set: indoor = the paper's 2.2° and 0.35; outdoor = tuned on simulated LiDAR; noisy = real sweeps with noisy normals, 5° (tuned on the real off-road sensor with merge's noisy profile)" },
         ParamSpec { name: "angle_deg", kind: ParamKind::Float { min: 0.0, max: 90.0 }, default: ParamDefault::Optional, doc: "Condition 1: largest normal angle to join a cluster, degrees (unset = the profile's)" },
         ParamSpec { name: "curvature", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Optional, doc: "Condition 2: largest normalised-curvature difference to become a seed (unset = the profile's)" },
         ParamSpec { name: "seed_fraction", kind: ParamKind::Float { min: 0.0, max: 1.0 }, default: ParamDefault::Optional, doc: "share of lowest-curvature points seeded after the weak labels (unset = the profile's, 2‰)" },
