@@ -290,12 +290,57 @@ fn training_on_a_log_without_clicks_names_the_frame_and_the_fix() {
         resample,
         seed: 0,
         full: false,
+        share_clicks: false,
     };
     let e = load(&spec(None), &FrontEnd::default(), |_| {}).unwrap_err().to_string();
     assert!(e.contains("no-clicks.mcap#0") && e.contains("--labels N"), "{e}");
     // Resampling from the log's truth gives the frame its clicks.
     let frames = load(&spec(Some(20)), &FrontEnd::default(), |_| {}).unwrap();
     assert_eq!(frames[0].weak.len(), 20);
+}
+
+#[test]
+fn clicks_on_static_classes_are_shared_between_the_sweeps_of_a_log() {
+    use lidarflow::learn::dataset::{load, DataSpec, FrontEnd};
+    use lidarflow::learn::shared_clicks::MOVABLE;
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    // Four sweeps 0.5 s apart (every 5th of 20), 20 clicks each; the log carries the ego poses.
+    drive_log(&log, 11, 20, 20);
+    let spec = |share_clicks| DataSpec {
+        logs: vec![log.clone()],
+        stride: 5,
+        resample: None,
+        seed: 0,
+        full: false,
+        share_clicks,
+    };
+    let own = load(&spec(false), &FrontEnd::default(), |_| {}).unwrap();
+    let shared = load(&spec(true), &FrontEnd::default(), |_| {}).unwrap();
+    let classes = ClassTable::default();
+    let movable: Vec<u16> = MOVABLE.iter().filter_map(|n| classes.id(n)).collect();
+    let (mut added, mut right) = (0, 0);
+    for (o, s) in own.iter().zip(&shared) {
+        assert_eq!(o.weak.len(), 20);
+        // Each sweep keeps its own clicks and gains others', never of a movable class.
+        assert!(o.weak.iter().all(|w| s.weak.contains(w)), "{}", s.origin);
+        let truth = s.truth.as_ref().unwrap();
+        for w in s.weak.iter().filter(|w| !o.weak.contains(w)) {
+            assert!(
+                !movable.contains(&w.class),
+                "{}: a shared click of class {}",
+                s.origin,
+                w.class
+            );
+            added += 1;
+            right += usize::from(truth[w.point as usize] == w.class);
+        }
+    }
+    assert!(added >= 20, "only {added} clicks shared over four sweeps");
+    assert!(
+        right * 10 >= added * 9,
+        "{right} of {added} shared clicks on a point of their class"
+    );
 }
 
 #[test]

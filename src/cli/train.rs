@@ -210,6 +210,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         resample: args.labels,
         seed: config.seed,
         full: config.full,
+        share_clicks: config.share_clicks,
     };
     let started = Instant::now();
     let loading = ProgressBar::new_spinner().with_message("preparing frames");

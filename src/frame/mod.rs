@@ -237,6 +237,17 @@ pub struct Pose {
     pub rotation: [f64; 4],
 }
 
+impl Pose {
+    /// The pose as a rigid transform (child to parent); the quaternion is normalised.
+    pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
+        let [x, y, z, w] = self.rotation;
+        nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::from(nalgebra::Vector3::from(self.translation)),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+        )
+    }
+}
+
 /// Ground truth attached to a frame by the simulator or a converter.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct GroundTruth {

@@ -19,6 +19,7 @@ use crate::weak_labels::sample_weak_labels;
 use super::backbone::{Layout, NetShape};
 use super::range_image::{RangeView, NONE};
 use super::range_net::RangeNetConfig;
+use super::shared_clicks::share_clicks;
 
 /// The front end a training frame goes through, as in the pipelines.
 #[derive(Debug, Clone)]
@@ -209,6 +210,9 @@ pub struct DataSpec {
     pub seed: u64,
     /// The frames will train on full truth: require it, not weak labels.
     pub full: bool,
+    /// Share each log's static clicks among its training sweeps through their
+    /// ego poses ([`super::shared_clicks`]).
+    pub share_clicks: bool,
 }
 
 /// Read and prepare the frames of `spec`; `progress` hears of each frame prepared.
@@ -217,25 +221,36 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
     for log in &spec.logs {
         let mut reader = McapReader::open(log, ReadOptions::default())?;
         let mut index = 0usize;
-        let before = out.len();
+        let (mut frames, mut origins) = (Vec::new(), Vec::new());
         while let Some(frame) = reader.next_frame()? {
             index += 1;
             if !(index - 1).is_multiple_of(spec.stride.max(1)) {
                 continue;
             }
             let origin = format!("{}#{}", log.display(), index - 1);
-            out.push(TrainingFrame::prepare(
-                with_labels(frame, spec, &origin)?,
-                front,
-                origin.clone(),
-            )?);
-            progress(&origin);
+            frames.push(with_labels(frame, spec, &origin)?);
+            origins.push(origin);
         }
-        if out.len() == before {
+        if frames.is_empty() {
             return Err(Error::msg(format!(
                 "{}: no point-cloud frame to train on",
                 log.display()
             )));
+        }
+        if spec.share_clicks && !spec.full {
+            let shared = share_clicks(&mut frames, &front.classes);
+            tracing::info!(
+                "{}: {} clicks shared between its {} training sweeps ({} of {} on points with truth of their class)",
+                log.display(),
+                shared.added,
+                frames.len(),
+                shared.right,
+                shared.with_truth
+            );
+        }
+        for (frame, origin) in frames.into_iter().zip(origins) {
+            out.push(TrainingFrame::prepare(frame, front, origin.clone())?);
+            progress(&origin);
         }
     }
     Ok(out)

@@ -31,6 +31,7 @@ pub mod model;
 pub mod range_image;
 pub mod range_net;
 pub mod region_vote;
+pub mod shared_clicks;
 pub mod sub_cloud;
 pub mod train;
 

@@ -158,6 +158,11 @@ pub struct TrainConfig {
     /// FG-Conv residual blocks per level of the `fgnet` backbone.
     #[serde(default = "one_block")]
     pub blocks: usize,
+    /// Share each log's clicks of static classes among its training sweeps
+    /// through their ego poses ([`super::shared_clicks`]); the clicks per
+    /// sweep stay the log's.
+    #[serde(default)]
+    pub share_clicks: bool,
 }
 
 fn one_block() -> usize {
@@ -190,6 +195,7 @@ impl Default for TrainConfig {
             backbone: range_backbone(),
             points: SubCloudSpec::default(),
             blocks: one_block(),
+            share_clicks: false,
         }
     }
 }

@@ -1,0 +1,223 @@
+//! Clicks shared between the sweeps of one drive: a click on a static surface
+//! (a wall, a trunk, a pole) labels the same spot in the drive's other training
+//! sweeps, found through their ego poses. The annotation budget stays the
+//! same (each sweep still has only its own clicks), but each click is seen
+//! from several viewpoints, which the rare static classes need most: at 20
+//! clicks per sweep a pole or a trunk is clicked in one sweep of a hundred.
+//!
+//! Clicks of classes that move between sweeps (vehicles, people) stay in their
+//! own sweep, and a shared click is kept only where the other sweep has a
+//! point close to the clicked spot, so that an occluded or unseen spot labels
+//! nothing.
+
+use nalgebra::Point3;
+use rayon::prelude::*;
+
+use crate::frame::{ClassTable, Frame, WeakLabel};
+
+/// Classes whose objects move between sweeps: their clicks are not shared.
+pub const MOVABLE: [&str; 8] = [
+    "car",
+    "truck",
+    "other-vehicle",
+    "person",
+    "bicyclist",
+    "motorcyclist",
+    "bicycle",
+    "motorcycle",
+];
+
+/// How close (metres) the nearest point of the other sweep must lie to the
+/// clicked spot, near the sensor; grows by [`SLACK_PER_METRE`] with range,
+/// as the sweep's points spread apart.
+pub const MATCH_RADIUS: f32 = 0.1;
+
+/// Metres of matching radius added per metre of range.
+pub const SLACK_PER_METRE: f32 = 0.005;
+
+/// What sharing added.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Shared {
+    /// Clicks added to other sweeps.
+    pub added: usize,
+    /// Of those, how many land on a point whose truth is the click's class
+    /// (measured only where the log has truth; never trained on).
+    pub right: usize,
+    /// Of those, how many land on a point with truth at all.
+    pub with_truth: usize,
+}
+
+/// Share the static clicks of `frames` (sweeps of one drive, each with its
+/// ego pose) among them; sweeps without a pose neither give nor take. A point
+/// keeps the first click it gets: its own sweep's, then the others' in
+/// sweep order.
+pub fn share_clicks(frames: &mut [Frame], classes: &ClassTable) -> Shared {
+    let movable: Vec<u16> = MOVABLE.iter().filter_map(|name| classes.id(name)).collect();
+    // Every static click in world coordinates, with the sweep it came from.
+    let clicks: Vec<(usize, Point3<f64>, u16)> = frames
+        .iter()
+        .enumerate()
+        .filter_map(|(f, frame)| Some((f, frame, frame.ego_pose?.isometry())))
+        .flat_map(|(f, frame, pose)| {
+            frame
+                .weak_labels
+                .iter()
+                .filter(|w| !movable.contains(&w.class))
+                .map(move |w| {
+                    let [x, y, z] = frame.points.position(w.point as usize);
+                    (f, pose * Point3::new(f64::from(x), f64::from(y), f64::from(z)), w.class)
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let added: Vec<Vec<WeakLabel>> = frames
+        .par_iter()
+        .enumerate()
+        .map(|(g, frame)| {
+            let Some(pose) = frame.ego_pose else {
+                return Vec::new();
+            };
+            let to_sensor = pose.isometry().inverse();
+            let mut taken: std::collections::HashSet<u32> = frame.weak_labels.iter().map(|w| w.point).collect();
+            let mut out = Vec::new();
+            for &(f, world, class) in &clicks {
+                if f == g {
+                    continue;
+                }
+                let p = to_sensor * world;
+                let spot = [p.x as f32, p.y as f32, p.z as f32];
+                let Some((point, d2)) = nearest(frame, spot) else {
+                    continue;
+                };
+                let o = frame.sensor_origin;
+                let range = ((spot[0] - o[0]).powi(2) + (spot[1] - o[1]).powi(2) + (spot[2] - o[2]).powi(2)).sqrt();
+                let radius = MATCH_RADIUS + SLACK_PER_METRE * range;
+                if d2 <= radius * radius && taken.insert(point) {
+                    out.push(WeakLabel { point, class });
+                }
+            }
+            out
+        })
+        .collect();
+    let mut shared = Shared::default();
+    for (frame, extra) in frames.iter_mut().zip(added) {
+        let truth = frame.truth.as_ref().and_then(|t| t.semantic.as_ref());
+        for w in &extra {
+            if let Some(&t) = truth.and_then(|t| t.get(w.point as usize)) {
+                if t != 0 {
+                    shared.with_truth += 1;
+                    shared.right += usize::from(t == w.class);
+                }
+            }
+        }
+        shared.added += extra.len();
+        frame.weak_labels.extend(extra);
+        frame.weak_labels.sort_by_key(|w| w.point);
+    }
+    shared
+}
+
+/// The point of `frame` nearest to `spot` and its squared distance (brute
+/// force: a few hundred spots per sweep).
+fn nearest(frame: &Frame, spot: [f32; 3]) -> Option<(u32, f32)> {
+    let mut best: Option<(u32, f32)> = None;
+    for i in 0..frame.len() {
+        let [x, y, z] = frame.points.position(i);
+        let d2 = (x - spot[0]).powi(2) + (y - spot[1]).powi(2) + (z - spot[2]).powi(2);
+        if best.is_none_or(|(_, b)| d2 < b) {
+            best = Some((i as u32, d2));
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{GroundTruth, PointCloud, Pose};
+
+    fn sweep(points: &[[f32; 3]], at: [f64; 3], clicks: &[(u32, &str)], classes: &ClassTable) -> Frame {
+        let mut cloud = PointCloud::default();
+        for &[x, y, z] in points {
+            cloud.push(x, y, z, 0.0);
+        }
+        let mut frame = Frame::new(0, 0, "velo_link", cloud);
+        frame.ego_pose = Some(Pose {
+            translation: at,
+            rotation: [0.0, 0.0, 0.0, 1.0],
+        });
+        frame.weak_labels = clicks
+            .iter()
+            .map(|&(point, name)| WeakLabel {
+                point,
+                class: classes.id(name).unwrap(),
+            })
+            .collect();
+        frame
+    }
+
+    #[test]
+    fn static_clicks_label_the_same_spot_in_the_other_sweeps() {
+        let classes = ClassTable::default();
+        // A pole at world (10, 2, 1) and a car at world (5, -2, 0.5). Sweep A
+        // stands at the origin, sweep B 4 m further along x, so B sees the pole
+        // at (6, 2, 1); sweep C has no pose.
+        let a = sweep(
+            &[[10.0, 2.0, 1.0], [5.0, -2.0, 0.5], [3.0, 0.0, -1.7]],
+            [0.0; 3],
+            &[(0, "pole"), (1, "car")],
+            &classes,
+        );
+        let b = sweep(
+            &[[1.0, 0.0, -1.7], [6.03, 2.0, 1.0], [1.0, -2.0, 0.5]],
+            [4.0, 0.0, 0.0],
+            &[],
+            &classes,
+        );
+        let mut c = sweep(&[[10.0, 2.0, 1.0]], [0.0; 3], &[], &classes);
+        c.ego_pose = None;
+        let mut frames = vec![a, b, c];
+        frames[1].truth = Some(GroundTruth {
+            semantic: Some(vec![classes.id("road").unwrap(), classes.id("pole").unwrap(), 0]),
+            ..Default::default()
+        });
+        let shared = share_clicks(&mut frames, &classes);
+        // The pole's click lands on B's point 1 (3 cm off, within 0.1 + 0.005 · 6.3 m);
+        // the car's stays in A, and C neither gives nor takes.
+        assert_eq!(
+            frames[1].weak_labels,
+            vec![WeakLabel {
+                point: 1,
+                class: classes.id("pole").unwrap()
+            }]
+        );
+        assert_eq!(frames[0].weak_labels.len(), 2);
+        assert!(frames[2].weak_labels.is_empty());
+        assert_eq!(
+            shared,
+            Shared {
+                added: 1,
+                right: 1,
+                with_truth: 1
+            }
+        );
+    }
+
+    #[test]
+    fn a_spot_the_other_sweep_does_not_see_labels_nothing() {
+        let classes = ClassTable::default();
+        let a = sweep(&[[10.0, 2.0, 1.0]], [0.0; 3], &[(0, "trunk")], &classes);
+        // B's nearest point to the clicked spot is 0.5 m away: too far at 6 m.
+        let b = sweep(&[[6.0, 2.5, 1.0]], [4.0, 0.0, 0.0], &[], &classes);
+        // D has a point on the spot, clicked as building in D: it keeps its own
+        // click, and the building click finds A's point taken by the trunk.
+        let d = sweep(&[[6.0, 2.0, 1.03]], [4.0, 0.0, 0.0], &[(0, "building")], &classes);
+        let mut frames = vec![a, b, d];
+        let shared = share_clicks(&mut frames, &classes);
+        assert_eq!(shared, Shared::default());
+        assert!(frames[1].weak_labels.is_empty());
+        assert_eq!(frames[0].weak_labels[0].class, classes.id("trunk").unwrap());
+        assert_eq!(frames[2].weak_labels[0].class, classes.id("building").unwrap());
+        assert_eq!(frames[0].weak_labels.len() + frames[2].weak_labels.len(), 2);
+    }
+}
