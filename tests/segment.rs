@@ -290,7 +290,7 @@ fn training_on_a_log_without_clicks_names_the_frame_and_the_fix() {
         resample,
         seed: 0,
         full: false,
-        share_clicks: false,
+        share_clicks: lidarflow::learn::shared_clicks::ShareClicks::Off,
     };
     let e = load(&spec(None), &FrontEnd::default(), |_| {}).unwrap_err().to_string();
     assert!(e.contains("no-clicks.mcap#0") && e.contains("--labels N"), "{e}");
@@ -302,7 +302,7 @@ fn training_on_a_log_without_clicks_names_the_frame_and_the_fix() {
 #[test]
 fn clicks_on_static_classes_are_shared_between_the_sweeps_of_a_log() {
     use lidarflow::learn::dataset::{load, DataSpec, FrontEnd};
-    use lidarflow::learn::shared_clicks::MOVABLE;
+    use lidarflow::learn::shared_clicks::{ShareClicks, MOVABLE};
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("drive.mcap");
     // Four sweeps 0.5 s apart (every 5th of 20), 20 clicks each; the log carries the ego poses.
@@ -315,8 +315,8 @@ fn clicks_on_static_classes_are_shared_between_the_sweeps_of_a_log() {
         full: false,
         share_clicks,
     };
-    let own = load(&spec(false), &FrontEnd::default(), |_| {}).unwrap();
-    let shared = load(&spec(true), &FrontEnd::default(), |_| {}).unwrap();
+    let own = load(&spec(ShareClicks::Off), &FrontEnd::default(), |_| {}).unwrap();
+    let shared = load(&spec(ShareClicks::Clicks), &FrontEnd::default(), |_| {}).unwrap();
     let classes = ClassTable::default();
     let movable: Vec<u16> = MOVABLE.iter().filter_map(|n| classes.id(n)).collect();
     let (mut added, mut right) = (0, 0);
@@ -341,6 +341,20 @@ fn clicks_on_static_classes_are_shared_between_the_sweeps_of_a_log() {
         right * 10 >= added * 9,
         "{right} of {added} shared clicks on a point of their class"
     );
+    // As pseudo labels only: the click terms see each sweep's own clicks, and
+    // the shared ones reach the network through the merge's pseudo labels.
+    let pseudo = load(&spec(ShareClicks::Pseudo), &FrontEnd::default(), |_| {}).unwrap();
+    let labelled = |frames: &[lidarflow::learn::dataset::TrainingFrame]| -> usize {
+        frames
+            .iter()
+            .map(|f| f.pseudo_labels().iter().filter(|&&c| c != 0).count())
+            .sum()
+    };
+    for (o, p) in own.iter().zip(&pseudo) {
+        assert_eq!(o.weak, p.weak, "{}", p.origin);
+    }
+    assert_eq!(labelled(&pseudo), labelled(&shared));
+    assert!(labelled(&pseudo) > labelled(&own));
 }
 
 #[test]

@@ -233,7 +233,7 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
         resample: None,
         seed: 0,
         full: false,
-        share_clicks: false,
+        share_clicks: lidarflow::learn::shared_clicks::ShareClicks::Off,
     };
     let mut frames = load(&spec, &front, |_| {})?;
     // (a, self-label probability): the merge alone, M_seg at two weights, and

@@ -19,7 +19,7 @@ use crate::weak_labels::sample_weak_labels;
 use super::backbone::{Layout, NetShape};
 use super::range_image::{RangeView, NONE};
 use super::range_net::RangeNetConfig;
-use super::shared_clicks::share_clicks;
+use super::shared_clicks::{share_clicks, ShareClicks};
 
 /// The front end a training frame goes through, as in the pipelines.
 #[derive(Debug, Clone)]
@@ -211,8 +211,8 @@ pub struct DataSpec {
     /// The frames will train on full truth: require it, not weak labels.
     pub full: bool,
     /// Share each log's static clicks among its training sweeps through their
-    /// ego poses ([`super::shared_clicks`]).
-    pub share_clicks: bool,
+    /// ego poses ([`super::shared_clicks`]), and how they are trained on.
+    pub share_clicks: ShareClicks,
 }
 
 /// Read and prepare the frames of `spec`; `progress` hears of each frame prepared.
@@ -237,7 +237,8 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
                 log.display()
             )));
         }
-        if spec.share_clicks && !spec.full {
+        let own: Vec<Vec<WeakLabel>> = frames.iter().map(|f| f.weak_labels.clone()).collect();
+        if spec.share_clicks != ShareClicks::Off && !spec.full {
             let shared = share_clicks(&mut frames, &front.classes);
             tracing::info!(
                 "{}: {} clicks shared between its {} training sweeps ({} of {} on points with truth of their class)",
@@ -248,8 +249,13 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
                 shared.with_truth
             );
         }
-        for (frame, origin) in frames.into_iter().zip(origins) {
-            out.push(TrainingFrame::prepare(frame, front, origin.clone())?);
+        for ((frame, origin), own) in frames.into_iter().zip(origins).zip(own) {
+            let mut prepared = TrainingFrame::prepare(frame, front, origin.clone())?;
+            if spec.share_clicks == ShareClicks::Pseudo {
+                // The shared clicks have seeded the front end; the click terms see the sweep's own.
+                prepared.weak = own;
+            }
+            out.push(prepared);
             progress(&origin);
         }
     }

@@ -15,6 +15,22 @@ use rayon::prelude::*;
 
 use crate::frame::{ClassTable, Frame, WeakLabel};
 
+/// Whether and how a training run shares its clicks between sweeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShareClicks {
+    /// Each sweep has its own clicks only.
+    #[default]
+    Off,
+    /// Shared clicks count as the sweep's own: they seed the expansion and the
+    /// merge, and L_Att, L_Cls and L_Clus read them.
+    Clicks,
+    /// Shared clicks only seed the expansion and the merge, so they reach the
+    /// network through the pseudo labels (L_WSL); the click terms read the
+    /// sweep's own clicks, which keep their weight.
+    Pseudo,
+}
+
 /// Classes whose objects move between sweeps: their clicks are not shared.
 pub const MOVABLE: [&str; 8] = [
     "car",

@@ -17,6 +17,7 @@ use super::fg_net::FgNetConfig;
 use super::losses::{binary_cross_entropy, cross_entropy, js_divergence, one_hot, weighted_one_hot};
 use super::range_image::{RangeView, NONE};
 use super::range_net::RangeNetConfig;
+use super::shared_clicks::ShareClicks;
 use super::sub_cloud::SubCloudSpec;
 use crate::frame::{Box3, ClassTable, PointCloud};
 use crate::rng::Rng;
@@ -159,10 +160,11 @@ pub struct TrainConfig {
     #[serde(default = "one_block")]
     pub blocks: usize,
     /// Share each log's clicks of static classes among its training sweeps
-    /// through their ego poses ([`super::shared_clicks`]); the clicks per
-    /// sweep stay the log's.
+    /// through their ego poses ([`super::shared_clicks`]): `off`, `clicks` or
+    /// `pseudo` (how the shared ones are trained on); the clicks per sweep
+    /// stay the log's.
     #[serde(default)]
-    pub share_clicks: bool,
+    pub share_clicks: ShareClicks,
 }
 
 fn one_block() -> usize {
@@ -195,7 +197,7 @@ impl Default for TrainConfig {
             backbone: range_backbone(),
             points: SubCloudSpec::default(),
             blocks: one_block(),
-            share_clicks: false,
+            share_clicks: ShareClicks::Off,
         }
     }
 }
