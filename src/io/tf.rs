@@ -5,11 +5,12 @@
 
 use std::collections::HashMap;
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Quaternion};
 
 use super::foxglove;
 use super::wire::{CdrReader, Ros1Reader, WireRead};
 use crate::error::{Error, Result};
+use crate::frame::Pose;
 
 /// Schema name of ROS 2 transform messages.
 pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
@@ -39,10 +40,11 @@ fn isometry(t: [f64; 3], q: [f64; 4]) -> Result<Isometry3<f64>> {
             "transform with translation {t:?} and rotation {q:?} is not rigid"
         )));
     }
-    Ok(Isometry3::from_parts(
-        Translation3::from(Vector3::from(t)),
-        UnitQuaternion::from_quaternion(quaternion),
-    ))
+    Ok(Pose {
+        translation: t,
+        rotation: q,
+    }
+    .isometry())
 }
 
 /// The transforms of a `tf2_msgs/TFMessage` (CDR for ROS 2, the ROS 1 format otherwise).
@@ -180,6 +182,7 @@ impl TfTree {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     fn edge(parent: &str, child: &str, t: [f64; 3], yaw: f64) -> StampedTransform {
         let h = yaw / 2.0;

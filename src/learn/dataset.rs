@@ -237,7 +237,9 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
                 log.display()
             )));
         }
-        let own: Vec<Vec<WeakLabel>> = frames.iter().map(|f| f.weak_labels.clone()).collect();
+        // With `Pseudo`, the click terms are to see each sweep's own clicks, kept before sharing.
+        let own: Option<Vec<Vec<WeakLabel>>> =
+            (spec.share_clicks == ShareClicks::Pseudo).then(|| frames.iter().map(|f| f.weak_labels.clone()).collect());
         if spec.share_clicks != ShareClicks::Off && !spec.full {
             let shared = share_clicks(&mut frames, &front.classes);
             tracing::info!(
@@ -249,11 +251,12 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
                 shared.with_truth
             );
         }
-        for ((frame, origin), own) in frames.into_iter().zip(origins).zip(own) {
+        let mut own = own.map(Vec::into_iter);
+        for (frame, origin) in frames.into_iter().zip(origins) {
             let mut prepared = TrainingFrame::prepare(frame, front, origin.clone())?;
-            if spec.share_clicks == ShareClicks::Pseudo {
+            if let Some(clicks) = own.as_mut().and_then(Iterator::next) {
                 // The shared clicks have seeded the front end; the click terms see the sweep's own.
-                prepared.weak = own;
+                prepared.weak = clicks;
             }
             out.push(prepared);
             progress(&origin);

@@ -14,6 +14,7 @@ use nalgebra::Point3;
 use rayon::prelude::*;
 
 use crate::frame::{ClassTable, Frame, WeakLabel};
+use crate::geometry::{KBest, Octree};
 
 /// Whether and how a training run shares its clicks between sweeps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -94,6 +95,9 @@ pub fn share_clicks(frames: &mut [Frame], classes: &ClassTable) -> Shared {
                 return Vec::new();
             };
             let to_sensor = pose.isometry().inverse();
+            let p = &frame.points;
+            let tree = Octree::build(&p.x, &p.y, &p.z, 32);
+            let mut best = KBest::new(1);
             let mut taken: std::collections::HashSet<u32> = frame.weak_labels.iter().map(|w| w.point).collect();
             let mut out = Vec::new();
             for &(f, world, class) in &clicks {
@@ -102,7 +106,8 @@ pub fn share_clicks(frames: &mut [Frame], classes: &ClassTable) -> Shared {
                 }
                 let p = to_sensor * world;
                 let spot = [p.x as f32, p.y as f32, p.z as f32];
-                let Some((point, d2)) = nearest(frame, spot) else {
+                tree.knn(spot, 1, &mut best);
+                let (Some(point), Some(d2)) = (best.indices().next(), best.sq_dists().next()) else {
                     continue;
                 };
                 let o = frame.sensor_origin;
@@ -131,20 +136,6 @@ pub fn share_clicks(frames: &mut [Frame], classes: &ClassTable) -> Shared {
         frame.weak_labels.sort_by_key(|w| w.point);
     }
     shared
-}
-
-/// The point of `frame` nearest to `spot` and its squared distance (brute
-/// force: a few hundred spots per sweep).
-fn nearest(frame: &Frame, spot: [f32; 3]) -> Option<(u32, f32)> {
-    let mut best: Option<(u32, f32)> = None;
-    for i in 0..frame.len() {
-        let [x, y, z] = frame.points.position(i);
-        let d2 = (x - spot[0]).powi(2) + (y - spot[1]).powi(2) + (z - spot[2]).powi(2);
-        if best.is_none_or(|(_, b)| d2 < b) {
-            best = Some((i as u32, d2));
-        }
-    }
-    best
 }
 
 #[cfg(test)]

@@ -177,16 +177,22 @@ impl UnionFind {
     }
 }
 
+/// Points in each set of `sets`, under its root (0 elsewhere).
+fn points_per_root(stats: &[ClusterStats], sets: &mut UnionFind) -> Vec<u32> {
+    let mut points = vec![0u32; stats.len()];
+    for (c, s) in stats.iter().enumerate() {
+        points[sets.find(c as u32) as usize] += s.size;
+    }
+    points
+}
+
 /// [`AbsorbRule::Edges`]: fragments too small to stand alone (segments under
 /// `absorb` points) join the neighbour their clusters touch most (PCL's region growing drops such
 /// clusters; here they keep a segment). Smallest cluster first, in passes
 /// until none moves: a fragment that joined another one still too small goes
 /// again. Only clusters under `absorb` points can be in such a segment.
 fn absorb_by_edges(graph: &ClusterGraph, stats: &[ClusterStats], sets: &mut UnionFind, absorb: u32) {
-    let mut points = vec![0u32; stats.len()];
-    for (c, s) in stats.iter().enumerate() {
-        points[sets.find(c as u32) as usize] += s.size;
-    }
+    let mut points = points_per_root(stats, sets);
     // Smallest first, ties in id order (the sort is stable).
     let mut pending: Vec<u32> = (0..stats.len() as u32)
         .filter(|&c| stats[c as usize].size < absorb)
@@ -234,10 +240,7 @@ fn absorb_by_height(
     absorb: u32,
     normal_weight: f32,
 ) {
-    let mut points = vec![0u32; stats.len()];
-    for (c, s) in stats.iter().enumerate() {
-        points[sets.find(c as u32) as usize] += s.size;
-    }
+    let mut points = points_per_root(stats, sets);
     let mut order: Vec<(u32, u32)> = Vec::new();
     for (k, e) in graph.edges.iter().enumerate() {
         let (a, b) = (e.a - 1, e.b - 1);
