@@ -9,7 +9,7 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A pipeline file or `--set` override is wrong; names the place and key.
-    #[error("{0}")]
+    #[error(transparent)]
     Config(#[from] ConfigError),
     /// A node failed on a frame.
     #[error("node '{node}' failed on frame {seq}: {source}")]

@@ -336,6 +336,21 @@ fn the_zenoh_table_is_set_once_and_a_single_value_is_a_list_of_one() {
 }
 
 #[test]
+fn a_refused_set_on_the_command_line_is_reported_once_and_runs_nothing() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lidarflow"))
+        .args(["run", "pipelines/demo.toml", "--set", "merge.absorb_by=size"])
+        .current_dir(common::root())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let said = "--set merge.absorb_by=size: `merge.absorb_by`: 'size' is not one of edges, height";
+    assert_eq!(stderr.matches(said).count(), 1, "{stderr}");
+    assert!(stderr.starts_with(&format!("error: {said}")), "{stderr}");
+    assert!(!stderr.contains("running pipeline"), "{stderr}");
+}
+
+#[test]
 fn bench_pipeline_runs_every_stage_of_the_shipped_replay_on_a_simulated_drive() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_lidarflow"))
         .args(["bench", "pipeline", "--frames", "2"])

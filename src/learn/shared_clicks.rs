@@ -21,14 +21,15 @@ use crate::geometry::{KBest, Octree};
 #[serde(rename_all = "lowercase")]
 pub enum ShareClicks {
     /// Each sweep has its own clicks only.
-    #[default]
     Off,
     /// Shared clicks count as the sweep's own: they seed the expansion and the
     /// merge, and L_Att, L_Cls and L_Clus read them.
     Clicks,
     /// Shared clicks only seed the expansion and the merge, so they reach the
     /// network through the pseudo labels (L_WSL); the click terms read the
-    /// sweep's own clicks, which keep their weight.
+    /// sweep's own clicks, which keep their weight. The default: the shipped
+    /// `models/sim-range-20` is trained so.
+    #[default]
     Pseudo,
 }
 

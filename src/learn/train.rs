@@ -197,7 +197,7 @@ impl Default for TrainConfig {
             backbone: range_backbone(),
             points: SubCloudSpec::default(),
             blocks: one_block(),
-            share_clicks: ShareClicks::Off,
+            share_clicks: ShareClicks::default(),
         }
     }
 }
