@@ -71,22 +71,41 @@ fn read_config(path: Option<&Path>) -> Result<TrainConfig> {
         return Ok(TrainConfig::default());
     };
     let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
-    let mut base = serde_json::to_value(TrainConfig::default()).expect("the config serialises");
     let overlay: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| Error::msg(format!("{}: not JSON: {e}", path.display())))?;
-    merge_json(&mut base, overlay);
-    serde_json::from_value(base).map_err(|e| Error::msg(format!("{}: not a training config: {e}", path.display())))
+    overlay_config(overlay).map_err(|e| Error::msg(format!("{}: {e}", path.display())))
 }
 
-/// Overlay `b`'s fields on `a`, object by object.
-fn merge_json(a: &mut serde_json::Value, b: serde_json::Value) {
+/// The defaults overlaid by `overlay`'s fields. A key the config does not have
+/// is refused: serde would skip it, and a misspelt switch would train the
+/// defaults without a word.
+fn overlay_config(overlay: serde_json::Value) -> std::result::Result<TrainConfig, String> {
+    let mut base = serde_json::to_value(TrainConfig::default()).expect("the config serialises");
+    merge_json(&mut base, overlay, "")?;
+    serde_json::from_value(base).map_err(|e| format!("not a training config: {e}"))
+}
+
+/// Overlay `b`'s fields on `a`, object by object; `at` is the key path so far.
+fn merge_json(a: &mut serde_json::Value, b: serde_json::Value, at: &str) -> std::result::Result<(), String> {
     match (a, b) {
         (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
             for (k, v) in b {
-                merge_json(a.entry(k).or_insert(serde_json::Value::Null), v);
+                let key = if at.is_empty() { k.clone() } else { format!("{at}.{k}") };
+                let Some(slot) = a.get_mut(&k) else {
+                    let known: Vec<&str> = a.keys().map(String::as_str).collect();
+                    return Err(format!(
+                        "no training setting `{key}` (known here: {})",
+                        known.join(", ")
+                    ));
+                };
+                merge_json(slot, v, &key)?;
             }
+            Ok(())
         }
-        (a, b) => *a = b,
+        (a, b) => {
+            *a = b;
+            Ok(())
+        }
     }
 }
 
@@ -336,4 +355,47 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         model.card.training["steps"].as_f64().unwrap_or(0.0) / seconds.max(1e-9)
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lidarflow::learn::shared_clicks::ShareClicks;
+
+    #[test]
+    fn a_config_overlays_the_defaults_and_refuses_unknown_keys() {
+        let c = overlay_config(serde_json::json!({"share_clicks": "off", "weights": {"wsl": 0.0}})).unwrap();
+        assert_eq!(c.share_clicks, ShareClicks::Off);
+        assert_eq!(c.weights.wsl, 0.0);
+        assert_eq!(c.weights.att, TrainConfig::default().weights.att);
+        assert_eq!(TrainConfig::default().share_clicks, ShareClicks::Pseudo);
+
+        let e = overlay_config(serde_json::json!({"share_click": "off"})).unwrap_err();
+        assert!(e.starts_with("no training setting `share_click` (known here: "), "{e}");
+        assert!(e.contains("share_clicks"), "{e}");
+        let e = overlay_config(serde_json::json!({"weights": {"wls": 0.0}})).unwrap_err();
+        assert!(e.starts_with("no training setting `weights.wls`"), "{e}");
+        let e = overlay_config(serde_json::json!({"share_clicks": "some"})).unwrap_err();
+        assert!(e.starts_with("not a training config: "), "{e}");
+    }
+
+    #[test]
+    fn every_shipped_config_reads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/configs");
+        let mut read = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            read_config(Some(&path)).unwrap_or_else(|e| panic!("{e}"));
+            read += 1;
+        }
+        assert!(read >= 2, "{read} configs in {}", dir.display());
+        let off = read_config(Some(&dir.join("no-share.json"))).unwrap();
+        assert_eq!(
+            off,
+            TrainConfig {
+                share_clicks: ShareClicks::Off,
+                ..TrainConfig::default()
+            }
+        );
+    }
 }
