@@ -335,13 +335,18 @@ fn the_zenoh_table_is_set_once_and_a_single_value_is_a_list_of_one() {
     assert_located(&message, 2, "zenoh.connect");
 }
 
-#[test]
-fn a_refused_set_on_the_command_line_is_reported_once_and_runs_nothing() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lidarflow"))
-        .args(["run", "pipelines/demo.toml", "--set", "merge.absorb_by=size"])
+/// The `lidarflow` binary run with `args` from the repository root, to its end.
+fn lidarflow_in_root(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_lidarflow"))
+        .args(args)
         .current_dir(common::root())
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn a_refused_set_on_the_command_line_is_reported_once_and_runs_nothing() {
+    let out = lidarflow_in_root(&["run", "pipelines/demo.toml", "--set", "merge.absorb_by=size"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     let said = "--set merge.absorb_by=size: `merge.absorb_by`: 'size' is not one of edges, height";
@@ -352,11 +357,7 @@ fn a_refused_set_on_the_command_line_is_reported_once_and_runs_nothing() {
 
 #[test]
 fn bench_pipeline_runs_every_stage_of_the_shipped_replay_on_a_simulated_drive() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lidarflow"))
-        .args(["bench", "pipeline", "--frames", "2"])
-        .current_dir(common::root())
-        .output()
-        .unwrap();
+    let out = lidarflow_in_root(&["bench", "pipeline", "--frames", "2"]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("simulated HDL-64 drive (seed 300"), "{text}");

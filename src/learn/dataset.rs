@@ -237,10 +237,11 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
                 log.display()
             )));
         }
+        let sharing = spec.share_clicks != ShareClicks::Off && !spec.full;
         // With `Pseudo`, the click terms are to see each sweep's own clicks, kept before sharing.
-        let own: Option<Vec<Vec<WeakLabel>>> =
-            (spec.share_clicks == ShareClicks::Pseudo).then(|| frames.iter().map(|f| f.weak_labels.clone()).collect());
-        if spec.share_clicks != ShareClicks::Off && !spec.full {
+        let own: Option<Vec<Vec<WeakLabel>>> = (sharing && spec.share_clicks == ShareClicks::Pseudo)
+            .then(|| frames.iter().map(|f| f.weak_labels.clone()).collect());
+        if sharing {
             let shared = share_clicks(&mut frames, &front.classes);
             tracing::info!(
                 "{}: {} clicks shared between its {} training sweeps ({} of {} on points with truth of their class)",
@@ -251,10 +252,10 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
                 shared.with_truth
             );
         }
-        let mut own = own.map(Vec::into_iter);
+        let mut own = own.into_iter().flatten();
         for (frame, origin) in frames.into_iter().zip(origins) {
             let mut prepared = TrainingFrame::prepare(frame, front, origin.clone())?;
-            if let Some(clicks) = own.as_mut().and_then(Iterator::next) {
+            if let Some(clicks) = own.next() {
                 // The shared clicks have seeded the front end; the click terms see the sweep's own.
                 prepared.weak = clicks;
             }

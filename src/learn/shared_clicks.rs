@@ -96,8 +96,8 @@ pub fn share_clicks(frames: &mut [Frame], classes: &ClassTable) -> Shared {
                 return Vec::new();
             };
             let to_sensor = pose.isometry().inverse();
-            let p = &frame.points;
-            let tree = Octree::build(&p.x, &p.y, &p.z, 32);
+            let cloud = &frame.points;
+            let tree = Octree::build(&cloud.x, &cloud.y, &cloud.z, 32);
             let mut best = KBest::new(1);
             let mut taken: std::collections::HashSet<u32> = frame.weak_labels.iter().map(|w| w.point).collect();
             let mut out = Vec::new();
