@@ -66,6 +66,20 @@ fn hand_made_predictions_give_hand_computed_figures() {
     assert!(close(r.semantic.miou, 0.5));
     assert!(close(r.semantic.accuracy, 3.0 / 5.0));
     assert_eq!(r.semantic.confusion[ROAD as usize][SIDEWALK as usize], 1);
+    assert_eq!(r.semantic.confusion_classes[SIDEWALK as usize], "sidewalk");
+    // road: 2 of its 3 points right, 1 taken for sidewalk; both points called road are road.
+    let road = &r.semantic.per_class["road"];
+    assert_eq!(road.points, 3);
+    assert!(close(road.recall, 2.0 / 3.0));
+    assert_eq!(road.precision, Some(1.0));
+    assert_eq!(road.taken_for.len(), 1);
+    assert_eq!(road.taken_for[0].0, "sidewalk");
+    assert!(close(road.taken_for[0].1, 1.0 / 3.0));
+    // sidewalk: 1 of 2 right, the other left unlabelled; 1 of the 2 points called sidewalk is one.
+    let sidewalk = &r.semantic.per_class["sidewalk"];
+    assert!(close(sidewalk.recall, 0.5));
+    assert_eq!(sidewalk.precision, Some(0.5));
+    assert_eq!(sidewalk.taken_for, vec![("unlabelled".to_string(), 0.5)]);
     // Pseudo labels: 4 of 5 labelled, 3 of those right.
     assert!(close(r.pseudo_labels.coverage, 0.8));
     assert!(close(r.pseudo_labels.precision, 0.75));
@@ -98,6 +112,14 @@ fn a_known_confusion_matrix_gives_a_known_miou() {
     assert!(close(m.precision(1).unwrap(), 1.0));
     assert!(close(m.precision(2).unwrap(), 5.0 / 7.0));
     assert_eq!(m.precision(3), Some(0.0));
+    // Truth 1 went to 2 only; truth 2 to 3 only; class 3 has no row.
+    assert_eq!(m.taken_for(1, 2), vec![(2, 0.2)]);
+    assert_eq!(m.taken_for(2, 2), vec![(3, 0.5)]);
+    assert!(m.taken_for(3, 2).is_empty());
+    // Ties go to the lower id, and `n` caps the list.
+    let mut tied = Confusion::new(4);
+    tied.add(&[1; 4], &[3, 2, 1, 0], 9);
+    assert_eq!(tied.taken_for(1, 2), vec![(0, 0.25), (2, 0.25)]);
 }
 
 fn mask(frame: usize, class: u16, score: f32, points: std::ops::Range<u32>) -> InstanceMask {
@@ -216,6 +238,12 @@ fn the_command_prints_a_table_and_writes_the_json() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("mIoU 0.5000"), "{table}");
+    assert!(
+        table
+            .lines()
+            .any(|l| l.trim_start().starts_with("road") && l.ends_with("sidewalk 33 %")),
+        "road's row names what it was taken for: {table}"
+    );
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(close(v["semantic"]["miou"].as_f64().unwrap(), 0.5));
     assert_eq!(v["frames"]["missing_in_prediction"], serde_json::json!([200]));

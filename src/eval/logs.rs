@@ -41,9 +41,31 @@ pub struct Semantic {
     pub accuracy: f64,
     /// IoU per class name, classes present in the truth.
     pub iou: BTreeMap<String, f64>,
+    /// Recall, precision and the commonest confusions per class name, classes present in the truth.
+    pub per_class: BTreeMap<String, ClassSemantic>,
     /// `confusion[truth][predicted]` over the class ids.
     pub confusion: Vec<Vec<u64>>,
+    /// The class name of each row and column of `confusion`.
+    pub confusion_classes: Vec<String>,
 }
+
+/// How one truth class was predicted.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct ClassSemantic {
+    /// Points of the class in the truth (not ignored).
+    pub points: u64,
+    /// TP / (TP + FP + FN).
+    pub iou: f64,
+    /// Share of the class's points predicted as it.
+    pub recall: f64,
+    /// Share of the points predicted as the class that are it (`None` when none is).
+    pub precision: Option<f64>,
+    /// The classes its points were most often predicted as instead, with their share of its points.
+    pub taken_for: Vec<(String, f64)>,
+}
+
+/// How many wrong classes a class's row in the report names.
+const TAKEN_FOR: usize = 2;
 
 /// Segment figures (when the prediction has segments).
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
@@ -308,13 +330,30 @@ pub fn evaluate_frames(
         .iter()
         .filter_map(|&c| confusion.iou(c).map(|v| (name(c), v)))
         .collect();
+    let semantic_per_class: BTreeMap<String, ClassSemantic> = present
+        .iter()
+        .map(|&c| {
+            let figures = ClassSemantic {
+                points: confusion.counts[c].iter().sum(),
+                iou: confusion.iou(c).unwrap_or(0.0),
+                recall: confusion.recall(c).unwrap_or(0.0),
+                precision: confusion.precision(c),
+                taken_for: confusion
+                    .taken_for(c, TAKEN_FOR)
+                    .into_iter()
+                    .map(|(p, share)| (name(p), share))
+                    .collect(),
+            };
+            (name(c), figures)
+        })
+        .collect();
     let miou = if iou.is_empty() {
         0.0
     } else {
         iou.values().sum::<f64>() / iou.len() as f64
     };
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 0.0 };
-    let (ap50, per_class) = mean_ap(&masks_pred, &masks_truth, 0.5);
+    let (ap50, ap50_per_class) = mean_ap(&masks_pred, &masks_truth, 0.5);
     let (ap25, _) = mean_ap(&masks_pred, &masks_truth, 0.25);
     Ok(Report {
         prediction: prediction.display().to_string(),
@@ -325,7 +364,9 @@ pub fn evaluate_frames(
             miou,
             accuracy: ratio(correct as f64, points as f64),
             iou,
+            per_class: semantic_per_class,
             confusion: confusion.counts.clone(),
+            confusion_classes: (0..classes.len()).map(name).collect(),
         },
         segments: (segment_frames > 0).then(|| Segments {
             class_purity: ratio(class_pure, segment_points as f64),
@@ -339,7 +380,7 @@ pub fn evaluate_frames(
         instances: Instances {
             ap50,
             ap25,
-            ap50_per_class: per_class.into_iter().map(|(c, v)| (name(c as usize), v)).collect(),
+            ap50_per_class: ap50_per_class.into_iter().map(|(c, v)| (name(c as usize), v)).collect(),
             predicted: masks_pred.len(),
             truth: masks_truth.len(),
         },
@@ -413,8 +454,24 @@ impl Report {
             "points evaluated: {} (truth not unlabelled)\n\nsemantic: mIoU {:.4}, accuracy {:.4}\n",
             self.points, self.semantic.miou, self.semantic.accuracy
         );
-        for (class, iou) in &self.semantic.iou {
-            out += &format!("  {class:<16} IoU {iou:.4}\n");
+        out += &format!(
+            "  {:<16} {:>6} {:>6} {:>9} {:>10}  most often taken for\n",
+            "class", "IoU", "recall", "precision", "points"
+        );
+        for (class, c) in &self.semantic.per_class {
+            let precision = c.precision.map_or("n/a".to_string(), |p| format!("{p:.4}"));
+            let taken: Vec<String> = c
+                .taken_for
+                .iter()
+                .map(|(other, share)| format!("{other} {:.0} %", share * 100.0))
+                .collect();
+            out += &format!(
+                "  {class:<16} {:>6.4} {:>6.4} {precision:>9} {:>10}  {}\n",
+                c.iou,
+                c.recall,
+                c.points,
+                taken.join(", ")
+            );
         }
         if let Some(s) = &self.segments {
             out += &format!(

@@ -136,6 +136,26 @@ impl Confusion {
         (predicted > 0).then(|| self.counts[c][c] as f64 / predicted as f64)
     }
 
+    /// The `n` other classes that points of truth class `c` are most often
+    /// predicted as, each with its share of `c`'s points (largest first, then
+    /// the lower id; classes never predicted for `c` are left out).
+    pub fn taken_for(&self, c: usize, n: usize) -> Vec<(usize, f64)> {
+        let row = &self.counts[c];
+        let total: u64 = row.iter().sum();
+        let mut wrong: Vec<(usize, u64)> = row
+            .iter()
+            .enumerate()
+            .filter(|&(p, &k)| p != c && k > 0)
+            .map(|(p, &k)| (p, k))
+            .collect();
+        wrong.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        wrong
+            .into_iter()
+            .take(n)
+            .map(|(p, k)| (p, k as f64 / total as f64))
+            .collect()
+    }
+
     /// Mean IoU over the classes that occur, skipping `ignore`.
     pub fn miou(&self, ignore: usize) -> f64 {
         let ious: Vec<f64> = (0..self.counts.len())
