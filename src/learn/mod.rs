@@ -33,6 +33,7 @@ pub mod range_net;
 pub mod region_vote;
 pub mod shared_clicks;
 pub mod sub_cloud;
+pub mod tap_conv;
 pub mod train;
 
 pub use model::{Prediction, SegmentModel};

@@ -11,6 +11,10 @@
 //! max-pooled scene class-presence head, and the cluster head that turns an
 //! embedding averaged over a cluster into cluster logits. Trained with
 //! `--task detect`, a detection head over the same features as well.
+//!
+//! The convolutions are burn's `Conv2d` weights applied through
+//! [`tap_conv`] (whose backward is matrix products); inference in the
+//! pipelines runs the same weights through [`direct_conv`].
 
 use std::time::Instant;
 
@@ -22,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use super::direct_conv::{self, DirectConv, Planes};
 use super::range_image::{FEATURE_NORMAL, FEATURE_X, INPUT_CHANNELS};
+use super::tap_conv;
 
 /// Shape of a [`RangeNet`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -118,7 +123,7 @@ impl DetectionHead {
     /// `features` `[batch, channels, rows, cols]` of the images `input`.
     fn forward(&self, features: Tensor<4>, input: &Tensor<4>) -> Tensor<4> {
         let x = Tensor::cat(vec![features, ray_frame_normal(input)], 1);
-        self.out.forward(activation::relu(self.hidden.forward(x)))
+        tap_conv::forward(&self.out, activation::relu(tap_conv::forward(&self.hidden, x)))
     }
 }
 
@@ -150,8 +155,8 @@ pub struct ResidualBlock {
 
 impl ResidualBlock {
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = activation::relu(self.first.forward(x.clone()));
-        activation::relu(self.second.forward(y) + x)
+        let y = activation::relu(tap_conv::forward(&self.first, x.clone()));
+        activation::relu(tap_conv::forward(&self.second, y) + x)
     }
 }
 
@@ -190,11 +195,11 @@ impl RangeNet {
     /// divisible by 2^(levels − 1)); P'_out is decoded for the first
     /// `reconstruct` images of the batch (0: none, as at inference).
     pub fn forward(&self, input: Tensor<4>, reconstruct: usize) -> RangeOutput {
-        let mut x = activation::relu(self.stem.forward(input.clone()));
+        let mut x = activation::relu(tap_conv::forward(&self.stem, input.clone()));
         let mut skips = Vec::with_capacity(self.encoder.len());
         for (level, block) in self.encoder.iter().enumerate() {
             if level > 0 {
-                x = activation::relu(self.down[level - 1].forward(x));
+                x = activation::relu(tap_conv::forward(&self.down[level - 1], x));
             }
             x = block.forward(x);
             skips.push(x.clone());
@@ -221,9 +226,9 @@ impl RangeNet {
             } else {
                 skip
             };
-            x = activation::relu(conv.forward(Tensor::cat(vec![upsample(x), skip], 1)));
+            x = activation::relu(tap_conv::forward(conv, Tensor::cat(vec![upsample(x), skip], 1)));
         }
-        let logits = self.head.forward(x.clone());
+        let logits = tap_conv::forward(&self.head, x.clone());
         let detection = self.detection.as_ref().map(|head| {
             head.forward(
                 if reconstruct > 0 {
