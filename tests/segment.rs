@@ -291,6 +291,7 @@ fn training_on_a_log_without_clicks_names_the_frame_and_the_fix() {
         seed: 0,
         full: false,
         share_clicks: lidarflow::learn::shared_clicks::ShareClicks::Off,
+        share_from: lidarflow::learn::shared_clicks::ShareFrom::Trained,
     };
     let e = load(&spec(None), &FrontEnd::default(), |_| {}).unwrap_err().to_string();
     assert!(e.contains("no-clicks.mcap#0") && e.contains("--labels N"), "{e}");
@@ -301,41 +302,50 @@ fn training_on_a_log_without_clicks_names_the_frame_and_the_fix() {
 
 #[test]
 fn clicks_on_static_classes_are_shared_between_the_sweeps_of_a_log() {
-    use lidarflow::learn::dataset::{load, DataSpec, FrontEnd};
-    use lidarflow::learn::shared_clicks::{ShareClicks, MOVABLE};
+    use lidarflow::learn::dataset::{load, DataSpec, FrontEnd, TrainingFrame};
+    use lidarflow::learn::shared_clicks::{ShareClicks, ShareFrom, MOVABLE};
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("drive.mcap");
     // Four sweeps 0.5 s apart (every 5th of 20), 20 clicks each; the log carries the ego poses.
     drive_log(&log, 11, 20, 20);
-    let spec = |share_clicks| DataSpec {
+    let spec_from = |share_clicks, share_from| DataSpec {
         logs: vec![log.clone()],
         stride: 5,
         resample: None,
         seed: 0,
         full: false,
         share_clicks,
+        share_from,
     };
+    let spec = |share_clicks| spec_from(share_clicks, ShareFrom::Trained);
     let own = load(&spec(ShareClicks::Off), &FrontEnd::default(), |_| {}).unwrap();
     let shared = load(&spec(ShareClicks::Clicks), &FrontEnd::default(), |_| {}).unwrap();
     let classes = ClassTable::default();
     let movable: Vec<u16> = MOVABLE.iter().filter_map(|n| classes.id(n)).collect();
-    let (mut added, mut right) = (0, 0);
-    for (o, s) in own.iter().zip(&shared) {
-        assert_eq!(o.weak.len(), 20);
-        // Each sweep keeps its own clicks and gains others', never of a movable class.
-        assert!(o.weak.iter().all(|w| s.weak.contains(w)), "{}", s.origin);
-        let truth = s.truth.as_ref().unwrap();
-        for w in s.weak.iter().filter(|w| !o.weak.contains(w)) {
-            assert!(
-                !movable.contains(&w.class),
-                "{}: a shared click of class {}",
-                s.origin,
-                w.class
-            );
-            added += 1;
-            right += usize::from(truth[w.point as usize] == w.class);
+    // Clicks `after` holds beyond `before`, and how many sit on a point of
+    // their class; every sweep keeps its clicks and gains none of a movable class.
+    let gained = |before: &[TrainingFrame], after: &[TrainingFrame]| {
+        let (mut added, mut right) = (0, 0);
+        for (b, a) in before.iter().zip(after) {
+            assert!(b.weak.iter().all(|w| a.weak.contains(w)), "{}", a.origin);
+            let truth = a.truth.as_ref().unwrap();
+            for w in a.weak.iter().filter(|w| !b.weak.contains(w)) {
+                assert!(
+                    !movable.contains(&w.class),
+                    "{}: a shared click of class {}",
+                    a.origin,
+                    w.class
+                );
+                added += 1;
+                right += usize::from(truth[w.point as usize] == w.class);
+            }
         }
+        (added, right)
+    };
+    for o in &own {
+        assert_eq!(o.weak.len(), 20);
     }
+    let (added, right) = gained(&own, &shared);
     assert!(added >= 20, "only {added} clicks shared over four sweeps");
     assert!(
         right * 10 >= added * 9,
@@ -344,7 +354,7 @@ fn clicks_on_static_classes_are_shared_between_the_sweeps_of_a_log() {
     // As pseudo labels only: the click terms see each sweep's own clicks, and
     // the shared ones reach the network through the merge's pseudo labels.
     let pseudo = load(&spec(ShareClicks::Pseudo), &FrontEnd::default(), |_| {}).unwrap();
-    let labelled = |frames: &[lidarflow::learn::dataset::TrainingFrame]| -> usize {
+    let labelled = |frames: &[TrainingFrame]| -> usize {
         frames
             .iter()
             .map(|f| f.pseudo_labels().iter().filter(|&&c| c != 0).count())
@@ -355,6 +365,23 @@ fn clicks_on_static_classes_are_shared_between_the_sweeps_of_a_log() {
     }
     assert_eq!(labelled(&pseudo), labelled(&shared));
     assert!(labelled(&pseudo) > labelled(&own));
+    // The 16 sweeps the stride skips give their clicks too: every sweep keeps
+    // what the trained ones shared and gains more, as accurate.
+    let from_log = load(
+        &spec_from(ShareClicks::Clicks, ShareFrom::Log),
+        &FrontEnd::default(),
+        |_| {},
+    )
+    .unwrap();
+    let (more, more_right) = gained(&shared, &from_log);
+    assert!(
+        more >= added,
+        "{more} clicks donated by 16 untrained sweeps, {added} shared by the 4 trained"
+    );
+    assert!(
+        more_right * 10 >= more * 9,
+        "{more_right} of {more} donated clicks on a point of their class"
+    );
 }
 
 #[test]

@@ -234,6 +234,7 @@ fn pseudo_labels_with_mseg(b: &SegmentBench, classes: &ClassTable) -> Result<Str
         seed: 0,
         full: false,
         share_clicks: lidarflow::learn::shared_clicks::ShareClicks::Off,
+        share_from: lidarflow::learn::shared_clicks::ShareFrom::Trained,
     };
     let mut frames = load(&spec, &front, |_| {})?;
     // (a, self-label probability): the merge alone, M_seg at two weights, and

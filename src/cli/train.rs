@@ -230,6 +230,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         seed: config.seed,
         full: config.full,
         share_clicks: config.share_clicks,
+        share_from: config.share_from,
     };
     let started = Instant::now();
     let loading = ProgressBar::new_spinner().with_message("preparing frames");
@@ -360,7 +361,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use lidarflow::learn::shared_clicks::ShareClicks;
+    use lidarflow::learn::shared_clicks::{ShareClicks, ShareFrom};
 
     #[test]
     fn a_config_overlays_the_defaults_and_refuses_unknown_keys() {
@@ -369,6 +370,7 @@ mod tests {
         assert_eq!(c.weights.wsl, 0.0);
         assert_eq!(c.weights.att, TrainConfig::default().weights.att);
         assert_eq!(TrainConfig::default().share_clicks, ShareClicks::Pseudo);
+        assert_eq!(TrainConfig::default().share_from, ShareFrom::Log);
 
         let e = overlay_config(serde_json::json!({"share_click": "off"})).unwrap_err();
         assert!(e.starts_with("no training setting `share_click` (known here: "), "{e}");
@@ -377,6 +379,20 @@ mod tests {
         assert!(e.starts_with("no training setting `weights.wls`"), "{e}");
         let e = overlay_config(serde_json::json!({"share_clicks": "some"})).unwrap_err();
         assert!(e.starts_with("not a training config: "), "{e}");
+
+        let c = overlay_config(serde_json::json!({"share_from": "trained"})).unwrap();
+        assert_eq!(c.share_from, ShareFrom::Trained);
+        assert_eq!(
+            overlay_config(serde_json::json!({"share_from": "log"}))
+                .unwrap()
+                .share_from,
+            ShareFrom::Log
+        );
+        let e = overlay_config(serde_json::json!({"share_from": "all"})).unwrap_err();
+        assert!(
+            e.starts_with("not a training config: ") && e.contains("unknown variant `all`"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -388,12 +404,20 @@ mod tests {
             read_config(Some(&path)).unwrap_or_else(|e| panic!("{e}"));
             read += 1;
         }
-        assert!(read >= 2, "{read} configs in {}", dir.display());
+        assert!(read >= 3, "{read} configs in {}", dir.display());
         let off = read_config(Some(&dir.join("no-share.json"))).unwrap();
         assert_eq!(
             off,
             TrainConfig {
                 share_clicks: ShareClicks::Off,
+                ..TrainConfig::default()
+            }
+        );
+        let trained = read_config(Some(&dir.join("share-trained.json"))).unwrap();
+        assert_eq!(
+            trained,
+            TrainConfig {
+                share_from: ShareFrom::Trained,
                 ..TrainConfig::default()
             }
         );

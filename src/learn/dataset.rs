@@ -19,7 +19,7 @@ use crate::weak_labels::sample_weak_labels;
 use super::backbone::{Layout, NetShape};
 use super::range_image::{RangeView, NONE};
 use super::range_net::RangeNetConfig;
-use super::shared_clicks::{share_clicks, ShareClicks};
+use super::shared_clicks::{share_clicks, static_clicks, ShareClicks, ShareFrom};
 
 /// The front end a training frame goes through, as in the pipelines.
 #[derive(Debug, Clone)]
@@ -213,6 +213,8 @@ pub struct DataSpec {
     /// Share each log's static clicks among its training sweeps through their
     /// ego poses ([`super::shared_clicks`]), and how they are trained on.
     pub share_clicks: ShareClicks,
+    /// Whether the sweeps the stride skips give their clicks to the shared ones.
+    pub share_from: ShareFrom,
 }
 
 /// Read and prepare the frames of `spec`; `progress` hears of each frame prepared.
@@ -222,12 +224,18 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
         let mut reader = McapReader::open(log, ReadOptions::default())?;
         let mut index = 0usize;
         let (mut frames, mut origins) = (Vec::new(), Vec::new());
+        let sharing = spec.share_clicks != ShareClicks::Off && !spec.full;
+        // Static clicks of the sweeps the stride skips, kept only as world spots.
+        let mut donated = Vec::new();
         while let Some(frame) = reader.next_frame()? {
             index += 1;
+            let origin = format!("{}#{}", log.display(), index - 1);
             if !(index - 1).is_multiple_of(spec.stride.max(1)) {
+                if sharing && spec.share_from == ShareFrom::Log {
+                    donated.extend(static_clicks(&donor_labels(frame, spec), &front.classes));
+                }
                 continue;
             }
-            let origin = format!("{}#{}", log.display(), index - 1);
             frames.push(with_labels(frame, spec, &origin)?);
             origins.push(origin);
         }
@@ -237,14 +245,23 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
                 log.display()
             )));
         }
-        let sharing = spec.share_clicks != ShareClicks::Off && !spec.full;
         // With `Pseudo`, the click terms are to see each sweep's own clicks, kept before sharing.
         let own: Option<Vec<Vec<WeakLabel>>> = (sharing && spec.share_clicks == ShareClicks::Pseudo)
             .then(|| frames.iter().map(|f| f.weak_labels.clone()).collect());
         if sharing {
-            let shared = share_clicks(&mut frames, &front.classes);
+            let shared = share_clicks(&mut frames, &donated, &front.classes);
+            let given = if spec.share_from == ShareFrom::Log {
+                format!(
+                    ", with the {} static clicks of its {} untrained sweeps",
+                    donated.len(),
+                    index - frames.len()
+                )
+            } else {
+                String::new()
+            };
             tracing::info!(
-                "{}: {} clicks shared between its {} training sweeps ({} of {} on points with truth of their class)",
+                "{}: {} clicks shared between its {} training sweeps{given} ({} of {} on points with truth of \
+                 their class)",
                 log.display(),
                 shared.added,
                 frames.len(),
@@ -266,6 +283,20 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
     Ok(out)
 }
 
+/// The clicks a sweep the stride skips gives: the log's, or resampled as
+/// [`with_labels`] does where asked and the sweep has truth (none otherwise:
+/// a donor is optional, so it is not an error).
+fn donor_labels(mut frame: Frame, spec: &DataSpec) -> Frame {
+    if let Some(count) = spec.resample {
+        let truth = frame.truth.as_ref().and_then(|t| t.semantic.as_ref());
+        frame.weak_labels = match truth {
+            Some(truth) => resampled(truth, count, spec.seed, frame.stamp_ns),
+            None => Vec::new(),
+        };
+    }
+    frame
+}
+
 /// Check and, if asked, resample the weak labels of a frame.
 fn with_labels(mut frame: Frame, spec: &DataSpec, origin: &str) -> Result<Frame> {
     let truth = frame.truth.as_ref().and_then(|t| t.semantic.as_ref());
@@ -280,8 +311,7 @@ fn with_labels(mut frame: Frame, spec: &DataSpec, origin: &str) -> Result<Frame>
                 "{origin}: --labels resamples weak labels from per-point truth and this frame has none"
             )));
         };
-        let mut rng = Rng::new(spec.seed ^ frame.stamp_ns, 0x5eed);
-        frame.weak_labels = sample_weak_labels(truth, count, &mut rng);
+        frame.weak_labels = resampled(truth, count, spec.seed, frame.stamp_ns);
     }
     if !spec.full && frame.weak_labels.is_empty() {
         return Err(Error::msg(format!(
@@ -290,6 +320,11 @@ fn with_labels(mut frame: Frame, spec: &DataSpec, origin: &str) -> Result<Frame>
         )));
     }
     Ok(frame)
+}
+
+/// `count` weak labels drawn from `truth`, seeded by the run and the sweep's stamp.
+fn resampled(truth: &[u16], count: usize, seed: u64, stamp_ns: u64) -> Vec<WeakLabel> {
+    sample_weak_labels(truth, count, &mut Rng::new(seed ^ stamp_ns, 0x5eed))
 }
 
 /// Presence of each class among `labels` (ids, 0 ignored), as 0/1 over the

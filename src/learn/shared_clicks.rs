@@ -9,6 +9,10 @@
 //! own sweep, and a shared click is kept only where the other sweep has a
 //! point close to the clicked spot, so that an occluded or unseen spot labels
 //! nothing.
+//!
+//! A run that trains on every few sweeps ([`ShareFrom::Log`]) can also place
+//! the clicks of the sweeps it skips: those sweeps are read for their clicks
+//! and pose only, and never trained on.
 
 use nalgebra::Point3;
 use rayon::prelude::*;
@@ -65,28 +69,67 @@ pub struct Shared {
     pub with_truth: usize,
 }
 
+/// Where a run's shared clicks come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShareFrom {
+    /// The sweeps the run trains on (every `--stride`-th of the log); how
+    /// runs shared before the setting existed.
+    Trained,
+    /// Every sweep of the log: those the stride skips give their clicks too,
+    /// so a stride saves training time without leaving labels unread.
+    #[default]
+    Log,
+}
+
+/// A click of a static class placed in the world frame, from a sweep that is
+/// not trained on ([`ShareFrom::Log`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorldClick {
+    /// The clicked point in world coordinates (the sweep's ego pose applied).
+    pub at: Point3<f64>,
+    /// The click's class.
+    pub class: u16,
+}
+
+/// The clicks of `frame` on static classes, in world coordinates; none where
+/// the sweep has no ego pose.
+pub fn static_clicks(frame: &Frame, classes: &ClassTable) -> Vec<WorldClick> {
+    let movable = movable_ids(classes);
+    let Some(pose) = frame.ego_pose.map(|p| p.isometry()) else {
+        return Vec::new();
+    };
+    frame
+        .weak_labels
+        .iter()
+        .filter(|w| !movable.contains(&w.class))
+        .map(|w| {
+            let [x, y, z] = frame.points.position(w.point as usize);
+            WorldClick {
+                at: pose * Point3::new(f64::from(x), f64::from(y), f64::from(z)),
+                class: w.class,
+            }
+        })
+        .collect()
+}
+
+fn movable_ids(classes: &ClassTable) -> Vec<u16> {
+    MOVABLE.iter().filter_map(|name| classes.id(name)).collect()
+}
+
 /// Share the static clicks of `frames` (sweeps of one drive, each with its
-/// ego pose) among them; sweeps without a pose neither give nor take. A point
-/// keeps the first click it gets: its own sweep's, then the others' in
-/// sweep order.
-pub fn share_clicks(frames: &mut [Frame], classes: &ClassTable) -> Shared {
-    let movable: Vec<u16> = MOVABLE.iter().filter_map(|name| classes.id(name)).collect();
-    // Every static click in world coordinates, with the sweep it came from.
-    let clicks: Vec<(usize, Point3<f64>, u16)> = frames
+/// ego pose) among them, with `donated` (static clicks of the drive's other
+/// sweeps, [`static_clicks`]) added to every one; sweeps without a pose
+/// neither give nor take. A point keeps the first click it gets: its own
+/// sweep's, then the others' in sweep order, then the donated ones.
+pub fn share_clicks(frames: &mut [Frame], donated: &[WorldClick], classes: &ClassTable) -> Shared {
+    // Every static click in world coordinates, with the training sweep it came
+    // from (None: donated), so that a sweep does not take its own clicks again.
+    let clicks: Vec<(Option<usize>, WorldClick)> = frames
         .iter()
         .enumerate()
-        .filter_map(|(f, frame)| Some((f, frame, frame.ego_pose?.isometry())))
-        .flat_map(|(f, frame, pose)| {
-            frame
-                .weak_labels
-                .iter()
-                .filter(|w| !movable.contains(&w.class))
-                .map(move |w| {
-                    let [x, y, z] = frame.points.position(w.point as usize);
-                    (f, pose * Point3::new(f64::from(x), f64::from(y), f64::from(z)), w.class)
-                })
-                .collect::<Vec<_>>()
-        })
+        .flat_map(|(f, frame)| static_clicks(frame, classes).into_iter().map(move |c| (Some(f), c)))
+        .chain(donated.iter().map(|&c| (None, c)))
         .collect();
     let added: Vec<Vec<WeakLabel>> = frames
         .par_iter()
@@ -101,11 +144,11 @@ pub fn share_clicks(frames: &mut [Frame], classes: &ClassTable) -> Shared {
             let mut best = KBest::new(1);
             let mut taken: std::collections::HashSet<u32> = frame.weak_labels.iter().map(|w| w.point).collect();
             let mut out = Vec::new();
-            for &(f, world, class) in &clicks {
-                if f == g {
+            for &(from, WorldClick { at, class }) in &clicks {
+                if from == Some(g) {
                     continue;
                 }
-                let p = to_sensor * world;
+                let p = to_sensor * at;
                 let spot = [p.x as f32, p.y as f32, p.z as f32];
                 tree.knn(spot, 1, &mut best);
                 let (Some(point), Some(d2)) = (best.indices().next(), best.sq_dists().next()) else {
@@ -189,7 +232,7 @@ mod tests {
             semantic: Some(vec![classes.id("road").unwrap(), classes.id("pole").unwrap(), 0]),
             ..Default::default()
         });
-        let shared = share_clicks(&mut frames, &classes);
+        let shared = share_clicks(&mut frames, &[], &classes);
         // The pole's click lands on B's point 1 (3 cm off, within 0.1 + 0.005 · 6.3 m);
         // the car's stays in A, and C neither gives nor takes.
         assert_eq!(
@@ -212,6 +255,42 @@ mod tests {
     }
 
     #[test]
+    fn clicks_of_untrained_sweeps_are_donated_to_the_trained_ones() {
+        let classes = ClassTable::default();
+        // An untrained sweep at world (2, 0, 0) clicked a trunk at (12, 1, 0.5)
+        // and a car; the trained sweep stands at (4, 0, 0), so it sees the trunk
+        // at (8, 1, 0.5), and a second, pose-less one takes nothing.
+        let donor = sweep(
+            &[[10.0, 1.0, 0.5], [3.0, -2.0, 0.5]],
+            [2.0, 0.0, 0.0],
+            &[(0, "trunk"), (1, "car")],
+            &classes,
+        );
+        let donated = static_clicks(&donor, &classes);
+        assert_eq!(
+            donated,
+            vec![WorldClick {
+                at: Point3::new(12.0, 1.0, 0.5),
+                class: classes.id("trunk").unwrap()
+            }]
+        );
+        let trained = sweep(&[[0.0, 5.0, 0.0], [8.02, 1.0, 0.5]], [4.0, 0.0, 0.0], &[], &classes);
+        let mut blind = sweep(&[[12.0, 1.0, 0.5]], [0.0; 3], &[], &classes);
+        blind.ego_pose = None;
+        let mut frames = vec![trained, blind];
+        let shared = share_clicks(&mut frames, &donated, &classes);
+        assert_eq!(
+            frames[0].weak_labels,
+            vec![WeakLabel {
+                point: 1,
+                class: classes.id("trunk").unwrap()
+            }]
+        );
+        assert!(frames[1].weak_labels.is_empty());
+        assert_eq!(shared.added, 1);
+    }
+
+    #[test]
     fn a_spot_the_other_sweep_does_not_see_labels_nothing() {
         let classes = ClassTable::default();
         let a = sweep(&[[10.0, 2.0, 1.0]], [0.0; 3], &[(0, "trunk")], &classes);
@@ -221,7 +300,7 @@ mod tests {
         // click, and the building click finds A's point taken by the trunk.
         let d = sweep(&[[6.0, 2.0, 1.03]], [4.0, 0.0, 0.0], &[(0, "building")], &classes);
         let mut frames = vec![a, b, d];
-        let shared = share_clicks(&mut frames, &classes);
+        let shared = share_clicks(&mut frames, &[], &classes);
         assert_eq!(shared, Shared::default());
         assert!(frames[1].weak_labels.is_empty());
         assert_eq!(frames[0].weak_labels[0].class, classes.id("trunk").unwrap());

@@ -17,7 +17,7 @@ use super::fg_net::FgNetConfig;
 use super::losses::{binary_cross_entropy, cross_entropy, js_divergence, one_hot, weighted_one_hot};
 use super::range_image::{RangeView, NONE};
 use super::range_net::RangeNetConfig;
-use super::shared_clicks::ShareClicks;
+use super::shared_clicks::{ShareClicks, ShareFrom};
 use super::sub_cloud::SubCloudSpec;
 use crate::frame::{Box3, ClassTable, PointCloud};
 use crate::rng::Rng;
@@ -165,6 +165,11 @@ pub struct TrainConfig {
     /// stay the log's.
     #[serde(default)]
     pub share_clicks: ShareClicks,
+    /// Which sweeps give the shared clicks: `log` (the default: every sweep of
+    /// the log, the ones `--stride` skips too) or `trained` (those trained on).
+    /// Cards written before the setting existed shared between trained sweeps.
+    #[serde(default)]
+    pub share_from: ShareFrom,
 }
 
 fn one_block() -> usize {
@@ -198,6 +203,7 @@ impl Default for TrainConfig {
             points: SubCloudSpec::default(),
             blocks: one_block(),
             share_clicks: ShareClicks::default(),
+            share_from: ShareFrom::default(),
         }
     }
 }
