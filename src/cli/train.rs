@@ -405,21 +405,25 @@ mod tests {
             read += 1;
         }
         assert!(read >= 3, "{read} configs in {}", dir.display());
-        let off = read_config(Some(&dir.join("no-share.json"))).unwrap();
-        assert_eq!(
-            off,
-            TrainConfig {
-                share_clicks: ShareClicks::Off,
-                ..TrainConfig::default()
-            }
-        );
-        let trained = read_config(Some(&dir.join("share-trained.json"))).unwrap();
-        assert_eq!(
-            trained,
-            TrainConfig {
-                share_from: ShareFrom::Trained,
-                ..TrainConfig::default()
-            }
-        );
+        // Each single-setting config equals the defaults but for its one setting.
+        let single = [
+            (
+                "no-share.json",
+                TrainConfig {
+                    share_clicks: ShareClicks::Off,
+                    ..TrainConfig::default()
+                },
+            ),
+            (
+                "share-trained.json",
+                TrainConfig {
+                    share_from: ShareFrom::Trained,
+                    ..TrainConfig::default()
+                },
+            ),
+        ];
+        for (file, expected) in single {
+            assert_eq!(read_config(Some(&dir.join(file))).unwrap(), expected, "{file}");
+        }
     }
 }

@@ -219,23 +219,24 @@ pub struct DataSpec {
 
 /// Read and prepare the frames of `spec`; `progress` hears of each frame prepared.
 pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -> Result<Vec<TrainingFrame>> {
+    let sharing = spec.share_clicks != ShareClicks::Off && !spec.full;
+    let donating = sharing && spec.share_from == ShareFrom::Log;
     let mut out = Vec::new();
     for log in &spec.logs {
         let mut reader = McapReader::open(log, ReadOptions::default())?;
         let mut index = 0usize;
         let (mut frames, mut origins) = (Vec::new(), Vec::new());
-        let sharing = spec.share_clicks != ShareClicks::Off && !spec.full;
         // Static clicks of the sweeps the stride skips, kept only as world spots.
         let mut donated = Vec::new();
         while let Some(frame) = reader.next_frame()? {
             index += 1;
-            let origin = format!("{}#{}", log.display(), index - 1);
             if !(index - 1).is_multiple_of(spec.stride.max(1)) {
-                if sharing && spec.share_from == ShareFrom::Log {
+                if donating {
                     donated.extend(static_clicks(&donor_labels(frame, spec), &front.classes));
                 }
                 continue;
             }
+            let origin = format!("{}#{}", log.display(), index - 1);
             frames.push(with_labels(frame, spec, &origin)?);
             origins.push(origin);
         }
@@ -250,7 +251,7 @@ pub fn load(spec: &DataSpec, front: &FrontEnd, mut progress: impl FnMut(&str)) -
             .then(|| frames.iter().map(|f| f.weak_labels.clone()).collect());
         if sharing {
             let shared = share_clicks(&mut frames, &donated, &front.classes);
-            let given = if spec.share_from == ShareFrom::Log {
+            let given = if donating {
                 format!(
                     ", with the {} static clicks of its {} untrained sweeps",
                     donated.len(),

@@ -82,8 +82,9 @@ pub enum ShareFrom {
     Log,
 }
 
-/// A click of a static class placed in the world frame, from a sweep that is
-/// not trained on ([`ShareFrom::Log`]).
+/// A click of a static class placed in the world frame, ready to be moved
+/// into any sweep of the drive (from a trained sweep, or donated by one the
+/// stride skips, [`ShareFrom::Log`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WorldClick {
     /// The clicked point in world coordinates (the sweep's ego pose applied).
